@@ -1,0 +1,122 @@
+"""``python -m oohmg_lite``: the kit's command line, with a JSON-lines contract.
+
+Every command that prints data prints one JSON object per line (``--jsonl``). Joint positions are metres,
+y up; ``joint_names`` are SMPL's 24 names in order. A user's mistake (unknown name, frame out of range,
+unwritable path, bad text) ends with one line on stderr and exit status 2, and no file written.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .errors import OohmgError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, not a usage dump
+        raise OohmgError(f"{self.prog}: {message} (see --help)")
+
+
+def _emit(obj: dict) -> None:
+    sys.stdout.write(json.dumps(obj, separators=(",", ":")) + "\n")
+
+
+def _round(t, nd=4):
+    return [[round(float(v), nd) for v in row] for row in t] if t.dim() == 2 else [_round(x, nd) for x in t]
+
+
+def _check_writable(path: str) -> Path:
+    p = Path(path)
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise OohmgError(f"cannot write {p}: directory {parent} does not exist")
+    import os
+    if not os.access(parent, os.W_OK):
+        raise OohmgError(f"cannot write {p}: directory {parent} is not writable")
+    return p
+
+
+# --- clip / render / demo (foundations) -------------------------------------------------------------
+
+def cmd_clip(a) -> None:
+    from . import data, skeleton
+    if a.list:
+        print("\n".join(data.list_clips()))
+        return
+    if not a.name:
+        raise OohmgError("clip: give a clip NAME or --list")
+    clip = data.load_clip(a.name)
+    _emit({"name": clip.name, "fps": clip.fps, "joint_names": skeleton.JOINT_NAMES, "joints": _round(clip.joints())})
+
+
+def _clip_frame(name: str, frame: int):
+    from . import data
+    clip = data.load_clip(name)
+    if not 0 <= frame < len(clip):
+        raise OohmgError(f"frame {frame} is out of range for clip {name!r} (0..{len(clip) - 1})")
+    return clip, frame
+
+
+def cmd_render(a) -> None:
+    from . import render, viz
+    out = _check_writable(a.out)
+    clip, f = _clip_frame(a.clip, a.frame)
+    images = render.Renderer(image_size=a.size).render(clip.pose[f:f + 1], clip.trans[f:f + 1] * 0)
+    viz.save_image(render.contact_sheet(images[0]), out)
+    print(f"wrote {out} (5 views of {clip.name} frame {f}, azimuths {list(render.AZIMUTHS)})", file=sys.stderr)
+
+
+def cmd_demo(a) -> None:
+    from . import render, viz
+    png, gif = _check_writable(a.png), _check_writable(a.gif)
+    clip, f = _clip_frame(a.clip, a.frame if a.frame is not None else None or 0)
+    f = a.frame if a.frame is not None else len(clip) // 2
+    clip, f = _clip_frame(a.clip, f)
+    images = render.Renderer(image_size=a.size).render(clip.pose[f:f + 1])
+    viz.save_image(render.contact_sheet(images[0]), png)
+    viz.animate_gif(clip.joints()[:: max(1, round(clip.fps / 15))], gif, fps=min(15, clip.fps))
+    print(f"wrote {png} and {gif}", file=sys.stderr)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="python -m oohmg_lite", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
+
+    s = sub.add_parser("clip", help="list the mocap clips or print one as JSON")
+    s.add_argument("name", nargs="?")
+    s.add_argument("--list", action="store_true")
+    s.add_argument("--jsonl", action="store_true", help="one JSON object per line (the default output)")
+    s.set_defaults(fn=cmd_clip)
+
+    s = sub.add_parser("render", help="render one frame of a clip with the paper's 5-camera rig")
+    s.add_argument("--clip", required=True)
+    s.add_argument("--frame", type=int, default=0)
+    s.add_argument("--out", required=True)
+    s.add_argument("--size", type=int, default=224)
+    s.set_defaults(fn=cmd_render)
+
+    s = sub.add_parser("demo", help="headless demo: a clip's 5-view render (PNG) and its animation (GIF)")
+    s.add_argument("--clip", default="walk")
+    s.add_argument("--frame", type=int, default=None)
+    s.add_argument("--png", default="demo.png")
+    s.add_argument("--gif", default="demo.gif")
+    s.add_argument("--size", type=int, default=224)
+    s.set_defaults(fn=cmd_demo)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        args.fn(args)
+    except OohmgError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+    return 0

@@ -1,0 +1,370 @@
+"""The one training loop every stage uses (TPA, text-to-pose, motion model, evaluators).
+
+The supplementary trains every network the same way: a batch size, a starting learning rate "annealed by
+the CosineAnnealingLR scheduler implemented by PyTorch", a number of iterations. ``fit`` is that loop,
+written out so it can be read in one sitting (nanoGPT's ``train.py``), with three things a stage should
+not have to think about:
+
+- **Determinism.** ``batch_fn(step, batch_size, generator)`` builds the *global* batch of a step from a
+  generator seeded by ``(seed, step)``, and the global RNG (dropout, anything random inside the model) is
+  reseeded from ``(seed, step, rank)`` at every step. A run is therefore a function of its seed: resuming
+  from a checkpoint ends with the same parameters as a run that was never interrupted, with no RNG state
+  to save.
+- **Data parallelism.** The same script runs under ``torchrun``. Each rank computes the same global batch
+  and takes its contiguous slice ``[rank B / W, (rank + 1) B / W)`` of every tensor in it; the model is
+  wrapped in ``DistributedDataParallel``, which averages gradients. With a loss that is a mean over the
+  batch, the mean of W equal-sized slice means is the mean over the whole batch, so W processes take the
+  same steps as one process with the combined batch. Randomness that must not depend on the number of
+  processes (noise, masks) belongs in ``batch_fn``; dropout draws differ per rank, as in any DDP run.
+- **Checkpoints.** Saved atomically by rank 0, resumed automatically, refused with an ``OohmgError`` when
+  corrupt or made with other settings.
+
+``save_weights`` / ``load_weights`` ship the final weights: ``state_dict`` (float32) + config + metadata.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import random
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch import nn
+
+from .assets import atomic_save, load_checkpoint
+from .errors import OohmgError
+
+CKPT_FORMAT = "oohmg-lite-train-1"
+WEIGHTS_FORMAT = "oohmg-lite-weights-1"
+
+
+# ----------------------------------------------------------------------------------------------------
+# Seeds and processes
+
+def seed_everything(seed: int) -> None:
+    """Seed Python's, NumPy's and PyTorch's (CPU and CUDA) global generators."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def _mix(*ints: int) -> int:
+    """A well-spread 63-bit seed from a few integers (nearby steps give unrelated streams)."""
+    return int(np.random.SeedSequence([int(i) % 2**63 for i in ints]).generate_state(1, np.uint64)[0] >> 1)
+
+
+def get_dist() -> tuple[int, int]:
+    """``(rank, world_size)``: from the process group if one is up, else from torchrun's environment."""
+    if dist.is_available() and dist.is_initialized():
+        return dist.get_rank(), dist.get_world_size()
+    return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
+
+
+def is_main() -> bool:
+    """True on rank 0 (and in a plain single process): the one that logs and writes files."""
+    return get_dist()[0] == 0
+
+
+def init_distributed(device: str | torch.device | None = None) -> tuple[int, int]:
+    """Join torchrun's process group when ``WORLD_SIZE > 1``; a no-op otherwise or when already joined.
+
+    Backend: NCCL when ``device`` is CUDA (each rank on ``cuda:LOCAL_RANK``), gloo on CPU.
+    Returns ``(rank, world_size)``.
+    """
+    world = int(os.environ.get("WORLD_SIZE", 1))
+    if world > 1 and not dist.is_initialized():
+        cuda = device is not None and torch.device(device).type == "cuda"
+        if cuda:
+            torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", 0)))
+        try:
+            dist.init_process_group(backend="nccl" if cuda else "gloo")
+        except (RuntimeError, ValueError) as e:
+            raise OohmgError(f"cannot join the torchrun process group: {str(e).splitlines()[0][:200]}") from None
+    return get_dist()
+
+
+def barrier() -> None:
+    """Wait for every rank (a no-op in one process)."""
+    if dist.is_available() and dist.is_initialized():
+        dist.barrier()
+
+
+def cleanup() -> None:
+    """Leave the process group (call once at the end of a torchrun script)."""
+    if dist.is_available() and dist.is_initialized():
+        dist.destroy_process_group()
+
+
+def _resolve_device(model: nn.Module, device, world: int) -> torch.device:
+    """None: where the model is; "auto": CUDA if present. Under torchrun a CUDA rank uses cuda:LOCAL_RANK."""
+    if device is None:
+        p = next(model.parameters(), None)
+        dev = p.device if p is not None else torch.device("cpu")
+    elif device == "auto":
+        dev = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    else:
+        dev = torch.device(device)
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise OohmgError(f"device {dev} was asked for but PyTorch sees no CUDA GPU; use device='cpu'")
+        if world > 1:
+            dev = torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
+    return dev
+
+
+# ----------------------------------------------------------------------------------------------------
+# Batches
+
+def shard(batch: Any, rank: int, world: int) -> Any:
+    """This rank's contiguous slice ``[rank B / W, (rank + 1) B / W)`` of every tensor in ``batch``.
+
+    ``batch`` is a tensor or a (nested) tuple / list / dict of them; the first dimension is the batch.
+    0-d tensors and non-tensors are passed through unchanged.
+    """
+    if world == 1:
+        return batch
+    if isinstance(batch, torch.Tensor):
+        if batch.dim() == 0:
+            return batch
+        b = batch.shape[0]
+        if b % world:
+            raise OohmgError(f"a batch tensor of {b} rows cannot be split evenly over {world} processes; "
+                             f"make the batch size a multiple of {world}")
+        k = b // world
+        return batch[rank * k:(rank + 1) * k]
+    if isinstance(batch, dict):
+        return {key: shard(v, rank, world) for key, v in batch.items()}
+    if isinstance(batch, (tuple, list)):
+        return type(batch)(shard(v, rank, world) for v in batch)
+    return batch
+
+
+def to_device(batch: Any, device: torch.device) -> Any:
+    """Move every tensor of a (nested) batch to ``device``."""
+    if isinstance(batch, torch.Tensor):
+        return batch.to(device, non_blocking=True)
+    if isinstance(batch, dict):
+        return {key: to_device(v, device) for key, v in batch.items()}
+    if isinstance(batch, (tuple, list)):
+        return type(batch)(to_device(v, device) for v in batch)
+    return batch
+
+
+# ----------------------------------------------------------------------------------------------------
+# Plain configs (what ``torch.load(weights_only=True)`` accepts)
+
+def as_plain(obj: Any, where: str = "config") -> Any:
+    """A dataclass / dict / list of numbers and strings as plain Python containers (checkpoint-safe)."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        obj = dataclasses.asdict(obj)
+    if obj is None or isinstance(obj, (bool, int, float, str)):
+        return obj
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    if isinstance(obj, dict):
+        out = {}
+        for k, v in obj.items():
+            if not isinstance(k, str):
+                raise OohmgError(f"{where}: keys must be strings, got {k!r}")
+            out[k] = as_plain(v, f"{where}.{k}")
+        return out
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(as_plain(v, f"{where}[{i}]") for i, v in enumerate(obj))
+    raise OohmgError(f"{where}: {type(obj).__name__} cannot go into a checkpoint; use numbers, strings, "
+                     f"lists and dicts")
+
+
+def _unwrap(model: nn.Module) -> nn.Module:
+    return model.module if isinstance(model, nn.parallel.DistributedDataParallel) else model
+
+
+def _load_state(model: nn.Module, state: dict, source: str, strict: bool = True) -> None:
+    try:
+        model.load_state_dict(state, strict=strict)
+    except RuntimeError as e:
+        first = str(e).strip().splitlines()
+        raise OohmgError(f"{source} does not fit this model ({' '.join(first[1:2] or first[:1])[:200]}); "
+                         f"was it made with another configuration?") from None
+
+
+# ----------------------------------------------------------------------------------------------------
+# The loop
+
+def fit(model: nn.Module,
+        batch_fn: Callable[[int, int, torch.Generator], Any],
+        loss_fn: Callable[[nn.Module, Any], Any], *,
+        steps: int, lr: float, batch_size: int, weight_decay: float = 0.0,
+        grad_clip: float | None = None,
+        ckpt_path: str | os.PathLike | None = None, config: Any = None, resume: bool = True,
+        ckpt_every: int = 1000, log_every: int = 50, progress: bool = True, desc: str | None = None,
+        seed: int = 0, device: str | torch.device | None = None, find_unused_parameters: bool = False,
+        callback: Callable[[int, nn.Module, dict], None] | None = None) -> dict[str, list]:
+    """Train ``model`` in place with AdamW + CosineAnnealingLR(T_max=steps); return the history.
+
+    - ``batch_fn(step, batch_size, generator) -> batch``: the global batch of ``step`` (0-based), drawn
+      from ``generator`` (a CPU ``torch.Generator`` seeded from ``(seed, step)``) or chosen from ``step``.
+      Tensors, or tuples / lists / dicts of tensors, batch first. Under torchrun each rank keeps its slice.
+    - ``loss_fn(model, batch) -> loss`` or ``(loss, {name: value})``: a scalar that is a *mean* over the
+      batch (what makes W processes equal one). Under torchrun ``model`` is the DDP wrapper, so the loss
+      must go through ``model(...)``; DDP synchronises only that call.
+    - History: ``{"step": [...], "loss": [...], "lr": [...], name: [...]}``, one entry per ``log_every``
+      steps, each the mean since the previous entry over all ranks (after a resume, the first entry
+      averages the steps since the checkpoint). ``callback(step, model, logs)`` runs on every rank at
+      those steps, after any checkpoint of that step: raising from it stops the run, resumable.
+    - ``ckpt_path``: written every ``ckpt_every`` steps and at the end (rank 0, atomically); with
+      ``resume`` an existing one is loaded and training continues at its step on the same schedule. A
+      finished checkpoint makes ``fit`` load the weights and return at once.
+    - ``device``: None keeps the model where it is; "auto" picks CUDA when present.
+    - Dropout in ``model`` and any ``torch.rand*`` in ``loss_fn`` draw from the global generator, reseeded
+      from ``(seed, step, rank)`` each step; the caller's global RNG state is restored on return.
+    """
+    if steps < 1 or batch_size < 1 or lr <= 0 or log_every < 1 or ckpt_every < 1:
+        raise OohmgError(f"fit needs steps, batch_size, log_every, ckpt_every >= 1 and lr > 0; got steps={steps}, "
+                         f"batch_size={batch_size}, lr={lr}, log_every={log_every}, ckpt_every={ckpt_every}")
+    rank, world = get_dist()
+    device = _resolve_device(model, device, world)
+    rank, world = init_distributed(device)
+    if batch_size % world:
+        raise OohmgError(f"batch_size={batch_size} must be a multiple of the {world} processes")
+    config = as_plain(config)
+    settings = {"steps": steps, "lr": lr, "batch_size": batch_size, "weight_decay": weight_decay,
+                "grad_clip": grad_clip, "seed": seed}
+
+    model.to(device)
+    params = [p for p in model.parameters() if p.requires_grad]
+    if not params:
+        raise OohmgError("fit: the model has no trainable parameters")
+    opt = torch.optim.AdamW(params, lr=lr, weight_decay=weight_decay)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=steps)
+    history: dict[str, list] = {"step": [], "loss": [], "lr": []}
+    start = 0
+
+    if ckpt_path is not None and resume and Path(ckpt_path).exists():
+        ck = load_checkpoint(ckpt_path)
+        if not isinstance(ck, dict) or ck.get("format") != CKPT_FORMAT:
+            raise OohmgError(f"{ckpt_path} is not a training checkpoint of oohmg_lite.train.fit; "
+                             f"delete it or pass resume=False")
+        diff = {k: (ck["settings"].get(k), v) for k, v in settings.items() if ck["settings"].get(k) != v}
+        if diff:
+            said = ", ".join(f"{k}: checkpoint {a} vs now {b}" for k, (a, b) in diff.items())
+            raise OohmgError(f"{ckpt_path} was made with other settings ({said}); use the same settings, "
+                             f"another ckpt_path, or resume=False")
+        _load_state(model, ck["model"], f"checkpoint {ckpt_path}")
+        try:
+            opt.load_state_dict(ck["optimizer"])
+            sched.load_state_dict(ck["scheduler"])
+        except (ValueError, KeyError, RuntimeError) as e:
+            raise OohmgError(f"checkpoint {ckpt_path} has an optimiser state that does not fit this model: "
+                             f"{str(e).splitlines()[0][:200]}") from None
+        start, history = int(ck["step"]), ck["history"]
+
+    def save(step: int) -> None:
+        if ckpt_path is not None and rank == 0:
+            atomic_save({"format": CKPT_FORMAT, "model": _unwrap(model).state_dict(),
+                         "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "step": step,
+                         "settings": settings, "config": config, "history": history}, ckpt_path)
+
+    net = model
+    if world > 1:
+        net = nn.parallel.DistributedDataParallel(
+            model, device_ids=[device.index] if device.type == "cuda" else None,
+            find_unused_parameters=find_unused_parameters)
+
+    from tqdm.auto import tqdm  # imported here: importing the library should not pull in a progress bar
+    bar = tqdm(total=steps, initial=start, desc=desc, disable=not (progress and rank == 0), dynamic_ncols=True)
+    was_training = model.training
+    model.train()
+    sums: dict[str, torch.Tensor] = {}
+    count = 0
+    cuda_devices = [device.index if device.index is not None else torch.cuda.current_device()] \
+        if device.type == "cuda" else []
+    try:
+        with torch.random.fork_rng(devices=cuda_devices):
+            for step in range(start, steps):
+                gen = torch.Generator().manual_seed(_mix(seed, step, 0))
+                batch = to_device(shard(batch_fn(step, batch_size, gen), rank, world), device)
+                torch.manual_seed(_mix(seed, step, 1, rank))
+
+                out = loss_fn(net, batch)
+                loss, logs = out if isinstance(out, tuple) else (out, {})
+                if not isinstance(loss, torch.Tensor) or loss.dim() != 0:
+                    raise OohmgError("loss_fn must return a scalar tensor (or (scalar tensor, dict of logs))")
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                if grad_clip is not None:
+                    nn.utils.clip_grad_norm_(params, grad_clip)
+                opt.step()
+                sched.step()
+
+                for k, v in {"loss": loss, **logs}.items():
+                    v = torch.as_tensor(v.detach() if isinstance(v, torch.Tensor) else v,
+                                        dtype=torch.float64, device=device)
+                    sums[k] = sums[k] + v if k in sums else v
+                count += 1
+                done = step + 1
+                bar.update(1)
+                if done % log_every == 0 or done == steps:
+                    keys = sorted(sums)
+                    vals = torch.stack([sums[k] for k in keys]) / count
+                    if world > 1:  # the mean over ranks of equal-sized slices is the global mean
+                        dist.all_reduce(vals)
+                        vals /= world
+                    row = dict(zip(keys, vals.tolist()))
+                    if not math.isfinite(row["loss"]):
+                        raise OohmgError(f"the loss became {row['loss']} by step {done}: training diverged; "
+                                         f"try a lower lr (now {lr}) or grad_clip")
+                    history["step"].append(done)
+                    history["lr"].append(opt.param_groups[0]["lr"])
+                    for k, v in row.items():
+                        history.setdefault(k, []).append(v)
+                    bar.set_postfix(loss=f"{row['loss']:.4g}")
+                    sums, count = {}, 0
+                if done % ckpt_every == 0 or done == steps:
+                    save(done)
+                # after the save, so that a callback that stops the run (raises) loses nothing
+                if callback is not None and history["step"] and history["step"][-1] == done:
+                    callback(done, model, {k: v[-1] for k, v in history.items() if v})
+    finally:
+        bar.close()
+        model.train(was_training)
+    return history
+
+
+# ----------------------------------------------------------------------------------------------------
+# Shipped weights
+
+def save_weights(model: nn.Module, path: str | os.PathLike, config: Any = None, **meta: Any) -> Path:
+    """Write ``{"model": float32 state_dict, "config", "meta"}`` atomically (no optimiser: for shipping).
+
+    ``config`` is a stage's config (dataclass or dict) so that the loader can rebuild the network; ``meta``
+    holds anything else worth recording (training steps, final loss, data). Register the file with
+    ``oohmg_lite.assets.register_asset`` afterwards to ship it.
+    """
+    state = {k: (v.detach().to("cpu", torch.float32) if v.is_floating_point() else v.detach().cpu())
+             for k, v in _unwrap(model).state_dict().items()}
+    return atomic_save({"format": WEIGHTS_FORMAT, "model": state, "config": as_plain(config),
+                        "meta": as_plain(meta, "meta")}, path)
+
+
+def read_weights(path_or_asset: str | os.PathLike) -> dict:
+    """Load a ``save_weights`` file (or a ``fit`` checkpoint): ``{"model", "config", "meta"}``.
+
+    A name in the assets manifest is hash-checked; loading is always ``weights_only=True``.
+    """
+    ck = load_checkpoint(path_or_asset)
+    if not isinstance(ck, dict) or ck.get("format") not in (WEIGHTS_FORMAT, CKPT_FORMAT):
+        raise OohmgError(f"{path_or_asset} is not an oohmg-lite weights file (save_weights) or checkpoint (fit)")
+    return {"model": ck["model"], "config": ck.get("config"), "meta": ck.get("meta", {})}
+
+
+def load_weights(model: nn.Module, path_or_asset: str | os.PathLike, strict: bool = True) -> dict:
+    """Load weights into ``model`` in place (onto its device); return ``{"config", "meta"}`` of the file."""
+    w = read_weights(path_or_asset)
+    _load_state(_unwrap(model), w["model"], f"weights {path_or_asset}", strict=strict)
+    return {"config": w["config"], "meta": w["meta"]}

@@ -1,0 +1,58 @@
+"""Strip volatile metadata and widget state from notebooks, keeping their outputs.
+
+Usage: python scripts/clean_notebooks.py notebooks/*.ipynb [--check]
+With --check nothing is written and the exit status is 1 if any notebook is not clean.
+Outputs stay (so notebooks read well on a code host); removed: execution counts, cell ids' volatile
+metadata (execution timings, collapsed/scrolled), kernel/language info beyond the name, and the saved
+widget state (application/vnd.jupyter.widget-state+json) that ipywidgets writes into notebook metadata.
+Widget *views* in outputs are kept: JupyterLab shows the static image/png beside them.
+"""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+KEEP_NB_META = {"kernelspec", "language_info"}
+KEEP_CELL_META = {"tags", "nbval-ignore-output", "nbval-skip"}
+
+
+def clean(nb: dict) -> dict:
+    meta = {k: v for k, v in nb.get("metadata", {}).items() if k in KEEP_NB_META}
+    if "language_info" in meta:
+        meta["language_info"] = {"name": meta["language_info"].get("name", "python")}
+    nb["metadata"] = meta
+    for cell in nb.get("cells", []):
+        cell["metadata"] = {k: v for k, v in cell.get("metadata", {}).items() if k in KEEP_CELL_META}
+        if cell["cell_type"] == "code":
+            cell["execution_count"] = None
+            for out in cell.get("outputs", []):
+                if "execution_count" in out:
+                    out["execution_count"] = None
+    return nb
+
+
+def dumps(nb: dict) -> str:
+    return json.dumps(nb, indent=1, ensure_ascii=False, sort_keys=True) + "\n"
+
+
+def main(argv: list[str]) -> int:
+    check = "--check" in argv
+    paths = [Path(a) for a in argv if a != "--check"]
+    dirty = []
+    for p in paths:
+        text = p.read_text()
+        new = dumps(clean(json.loads(text)))
+        if new != text:
+            dirty.append(p)
+            if not check:
+                tmp = p.with_suffix(".ipynb.tmp")
+                tmp.write_text(new)
+                tmp.replace(p)
+    for p in dirty:
+        print(("not clean: " if check else "cleaned: ") + str(p))
+    return 1 if (check and dirty) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
