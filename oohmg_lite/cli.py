@@ -71,12 +71,12 @@ def cmd_render(a) -> None:
 def cmd_demo(a) -> None:
     from . import render, viz
     png, gif = _check_writable(a.png), _check_writable(a.gif)
-    clip, f = _clip_frame(a.clip, a.frame if a.frame is not None else None or 0)
-    f = a.frame if a.frame is not None else len(clip) // 2
+    from . import data
+    f = a.frame if a.frame is not None else len(data.load_clip(a.clip)) // 2
     clip, f = _clip_frame(a.clip, f)
     images = render.Renderer(image_size=a.size).render(clip.pose[f:f + 1])
     viz.save_image(render.contact_sheet(images[0]), png)
-    viz.animate_gif(clip.joints()[:: max(1, round(clip.fps / 15))], gif, fps=min(15, clip.fps))
+    viz.animate_gif(clip, gif, stride=max(1, round(clip.fps / 15)), mesh=True)
     print(f"wrote {png} and {gif}", file=sys.stderr)
 
 

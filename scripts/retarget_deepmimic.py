@@ -150,10 +150,8 @@ def dm_fk(root_pos: torch.Tensor, R: torch.Tensor, off: dict) -> tuple[torch.Ten
         if par is None:
             P[name], G[name] = root_pos, R[:, j]
         else:
-            pj = DM_JOINTS.index(par)
             P[name] = P[par] + (G[par] @ off[name][:, None])[..., 0]
             G[name] = G[par] @ R[:, j]
-            assert pj < j
     return torch.stack([P[n] for n in DM_JOINTS], 1), torch.stack([G[n] for n in DM_JOINTS], 1)
 
 
@@ -233,21 +231,17 @@ class Retargeter:
         _, G_dm = dm_fk(root_pos, R_dm, self.off)
         G_dm = M @ G_dm @ M.T  # conjugated into the kit frame
         Jd = {n: i for i, n in enumerate(DM_JOINTS)}
-        G = {}  # SMPL global rotations
+        # The chest's local rotation, a third of its angle (same axis) on each spine joint.
+        third = axis_angle_to_matrix(matrix_to_axis_angle(M @ R_dm[:, Jd["chest"]] @ M.T) / 3)
+        G = {}  # SMPL global rotations, parents before children
         for n in sk.JOINT_NAMES:
-            par = sk.PARENTS[sk.JOINT_INDEX[n]]
+            parent = sk.JOINT_NAMES[sk.PARENTS[sk.JOINT_INDEX[n]]] if n != "pelvis" else None
             if n in SMPL_FROM_DM:
                 G[n] = G_dm[:, Jd[SMPL_FROM_DM[n]]] @ self.A[n]
             elif n in ("spine1", "spine2", "spine3"):
-                G[n] = None  # filled below from the split chest rotation
+                G[n] = G[parent] @ third
             else:  # collars, head, feet, wrists, hands: identity relative to the parent
-                G[n] = G[sk.JOINT_NAMES[par]]
-            if n == "spine3":
-                chest_local = matrix_to_axis_angle(M @ R_dm[:, Jd["chest"]] @ M.T)
-                third = axis_angle_to_matrix(chest_local / 3)
-                G["spine1"] = G["pelvis"] @ third
-                G["spine2"] = G["spine1"] @ third
-                G["spine3"] = G["spine2"] @ third
+                G[n] = G[parent]
         local = torch.empty(T, sk.NUM_JOINTS, 3, 3, dtype=torch.float64)
         for j, n in enumerate(sk.JOINT_NAMES):
             par = sk.PARENTS[j]
@@ -327,14 +321,14 @@ def save_figure(path: Path, shows: list[tuple[str, int, torch.Tensor, torch.Tens
             ax.set_aspect("equal")
             ax.set_xlim(-1.6, 1.6)
             ax.set_ylim(-0.2, 2.0)
-            ax.set_title(f"{title} frame {f}: {'front (x-y)' if k == 0 else 'side (z-y)'}", fontsize=9)
+            ax.set_title(f"{title}, source frame {f}: {'front (x-y)' if k == 0 else 'side (z-y)'}", fontsize=9)
             ax.text(-0.6, 1.85, "DeepMimic", ha="center", fontsize=8)
             ax.text(0.6, 1.85, "SMPL-24", ha="center", fontsize=8)
             ax.tick_params(labelsize=7)
             ax.set_xlabel("x (m)" if k == 0 else "z (m, forward)", fontsize=7)
     fig.suptitle("DeepMimic -> SMPL-24 retarget (blue = left, red = right; ground y = 0)", fontsize=10)
-    fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=80, format="png"))
+    fig.tight_layout(rect=(0, 0, 1, 0.985))
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
     plt.close(fig)
 
 

@@ -7,4 +7,5 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 import torch  # noqa: E402
 
-torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+# One thread: small batched ops (posing the mannequin) are slower with two on a shared two-core machine.
+torch.set_num_threads(1)

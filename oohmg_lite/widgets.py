@@ -1,0 +1,407 @@
+"""Live 3D viewers for notebooks: ``PoseViewer`` (one pose) and ``MotionPlayer`` (a clip), with pythreejs.
+
+The viewers show what the kit's generators make (text -> pose, prompts -> motion) on the body of
+``oohmg_lite.body``, in the kit's frame (y up, facing +z). Both are ipywidgets ``VBox`` es, so they sit in
+any layout. Three rules shape the code:
+
+- **Update in place.** Changing ``viewer.pose`` recomputes the vertices in Python and assigns the new
+  arrays to the *existing* ``BufferAttribute.array`` s; the renderer, scene, geometry and attribute widgets
+  are made once, so the browser keeps its WebGL context and the camera the user has orbited to.
+- **Precompute motions.** ``MotionPlayer`` poses every frame once; the ``Play`` widget is ``jslink`` ed to
+  the frame slider, so the clock runs in the browser and each tick only ships one frame's arrays.
+- **A picture for readers without a front end.** ``_repr_mimebundle_`` carries the widget view *and* a
+  static ``image/png`` (``oohmg_lite.viz``) *and* a one-line ``text/plain``, so a notebook read on a code
+  host, converted by nbconvert, or checked by nbval still shows the pose or a filmstrip of the motion.
+"""
+from __future__ import annotations
+
+import base64
+
+import ipywidgets as W
+import numpy as np
+import pythreejs as three
+import torch
+
+from . import viz
+from .errors import OohmgError
+from .skeleton import NUM_JOINTS
+
+MODES = ("mesh", "skeleton", "both")
+BACKGROUND = "#f3f0ea"
+_BONE_RGB = {s: np.array([int(c[i:i + 2], 16) / 255 for i in (1, 3, 5)], dtype=np.float32)
+             for s, c in viz.SIDE_COLOURS.items()}
+
+
+def _as_array(x, name: str, shape: tuple) -> np.ndarray:
+    """float32 numpy of exactly ``shape`` (``-1`` = any length >= 1), finite, else ``OohmgError``."""
+    if isinstance(x, torch.Tensor):
+        x = x.detach().cpu().numpy()
+    try:
+        a = np.asarray(x, dtype=np.float32)
+    except (TypeError, ValueError):
+        raise OohmgError(f"{name} must be an array of numbers, got {type(x).__name__}") from None
+    if a.ndim != len(shape) or any(s != -1 and s != d for s, d in zip(shape, a.shape)) or a.size == 0:
+        want = "(" + ", ".join("T" if s == -1 else str(s) for s in shape) + ")"
+        raise OohmgError(f"{name} must have shape {want}, got {tuple(a.shape)}")
+    if not np.isfinite(a).all():
+        raise OohmgError(f"{name} contains NaN or infinite values")
+    return np.ascontiguousarray(a)
+
+
+def vertex_normals(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """``(..., V, 3)`` -> ``(..., V, 3)`` unit normals, area-weighted over the faces around each vertex."""
+    from scipy.sparse import csr_matrix
+    V, F = verts.shape[-2], len(faces)
+    tri = verts[..., faces, :]                                       # (..., F, 3, 3)
+    fn = np.cross(tri[..., 1, :] - tri[..., 0, :], tri[..., 2, :] - tri[..., 0, :])  # (..., F, 3), |.| = 2 area
+    # (V, F) incidence matrix: one sparse product sums the normals of the faces around every vertex
+    A = csr_matrix((np.ones(3 * F), (faces.T.reshape(-1), np.tile(np.arange(F), 3))), shape=(V, F))
+    flat = np.moveaxis(fn, -2, 0).reshape(F, -1)                     # (F, ... * 3)
+    n = np.moveaxis((A @ flat).reshape((V,) + fn.shape[:-2] + (3,)), 0, -2)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True) + 1e-12
+    return np.ascontiguousarray(n, dtype=np.float32)
+
+
+def _bone_arrays(joints: np.ndarray) -> np.ndarray:
+    """``(..., 24, 3)`` -> ``(..., 46, 3)`` LineSegments endpoints, two per bone."""
+    idx = np.array(viz.BONES).reshape(-1)
+    return np.ascontiguousarray(joints[..., idx, :], dtype=np.float32)
+
+
+_BONE_COLOURS = np.repeat(np.stack([_BONE_RGB[viz.SIDE[c]] for _, c in viz.BONES]), 2, 0)
+_JOINT_COLOURS = np.stack([_BONE_RGB[s] for s in viz.SIDE]).astype(np.float32)
+
+
+class PoseViewer(W.VBox):
+    """A live 3D view of one pose on the body.
+
+    pose: ``(24, 3)`` axis-angle (tensor or array; default the rest pose); trans: ``(3,)`` pelvis position,
+    or ``None`` to stand the body on the floor (its lowest vertex at y = 0). mode: ``"mesh"``,
+    ``"skeleton"`` (bones coloured by side as in ``viz``) or ``"both"`` (bones drawn through the mesh).
+
+    Exposed for tests and notebooks: ``renderer``, ``scene``, ``camera``, ``controls``, ``geometry``,
+    ``position_attribute``, ``normal_attribute``, ``mesh``, ``skeleton_lines``,
+    ``skeleton_position_attribute``, ``joint_points``, ``vertices`` ``(V, 3)``, ``joints`` ``(24, 3)``.
+    """
+
+    def __init__(self, pose=None, body=None, mode: str = "mesh", width: int = 400, height: int = 400,
+                 background: str = BACKGROUND, trans=None, **kwargs):
+        if body is None:
+            from .body import load_body
+            body = load_body()
+        self.body = body
+        self.faces = np.asarray(body.faces, dtype=np.int64)
+        V = getattr(body, "num_vertices", None)
+        if V is None:
+            with torch.no_grad():
+                V = body.forward(torch.zeros(NUM_JOINTS, 3)).vertices.shape[-2]
+        zeros = np.zeros((V, 3), dtype=np.float32)
+        colours = getattr(body, "vertex_colors", None)
+        colours = (np.asarray(colours, dtype=np.float32)[:, :3] / 255 if colours is not None
+                   else np.tile(np.array(viz.SKIN_RGB, np.float32) / 255, (V, 1)))
+
+        # --- the mesh: one BufferGeometry whose position/normal arrays are rewritten on every pose
+        self.position_attribute = three.BufferAttribute(array=zeros, normalized=False)
+        self.normal_attribute = three.BufferAttribute(array=zeros.copy(), normalized=False)
+        index = self.faces.astype(np.uint16 if V < 65536 else np.uint32).reshape(-1)
+        self.geometry = three.BufferGeometry(
+            attributes={"position": self.position_attribute, "normal": self.normal_attribute,
+                        "color": three.BufferAttribute(array=np.ascontiguousarray(colours), normalized=False)},
+            index=three.BufferAttribute(array=index, normalized=False))
+        self.material = three.MeshStandardMaterial(vertexColors="VertexColors", roughness=0.75, metalness=0.0,
+                                                   side="DoubleSide")
+        # frustumCulled=False: three.js computes the bounding sphere once, a moved body would be culled
+        self.mesh = three.Mesh(geometry=self.geometry, material=self.material, frustumCulled=False)
+
+        # --- the skeleton: bones as LineSegments, joints as Points, coloured left/right like viz
+        self.skeleton_position_attribute = three.BufferAttribute(array=np.zeros((46, 3), np.float32), normalized=False)
+        self.skeleton_lines = three.LineSegments(
+            geometry=three.BufferGeometry(attributes={
+                "position": self.skeleton_position_attribute,
+                "color": three.BufferAttribute(array=_BONE_COLOURS.astype(np.float32), normalized=False)}),
+            material=three.LineBasicMaterial(vertexColors="VertexColors", linewidth=3, depthTest=False),
+            frustumCulled=False)
+        self.joint_position_attribute = three.BufferAttribute(array=np.zeros((24, 3), np.float32), normalized=False)
+        self.joint_points = three.Points(
+            geometry=three.BufferGeometry(attributes={
+                "position": self.joint_position_attribute,
+                "color": three.BufferAttribute(array=_JOINT_COLOURS, normalized=False)}),
+            material=three.PointsMaterial(vertexColors="VertexColors", size=0.04, depthTest=False),
+            frustumCulled=False)
+
+        # --- scene: floor grid at y = 0, a key light riding on the camera so orbiting never darkens the front
+        self.grid = three.GridHelper(4, 20, colorCenterLine="#9a9a9a", colorGrid="#c8c4bc")
+        self.camera = three.PerspectiveCamera(
+            position=[1.3, 1.3, 3.4], fov=40, aspect=width / height,
+            children=[three.DirectionalLight(color="white", position=[2, 4, 3], intensity=0.65)])
+        self.scene = three.Scene(children=[self.mesh, self.skeleton_lines, self.joint_points, self.grid,
+                                           self.camera, three.AmbientLight(color="white", intensity=0.5)],
+                                 background=background)
+        self.controls = three.OrbitControls(controlling=self.camera, target=[0.0, 0.9, 0.0])
+        self.renderer = three.Renderer(camera=self.camera, scene=self.scene, controls=[self.controls],
+                                       width=int(width), height=int(height), antialias=True,
+                                       background=background, background_opacity=1.0)
+        super().__init__(children=[self.renderer], **kwargs)
+
+        self._mode = None
+        self._pose = np.zeros((NUM_JOINTS, 3), np.float32)
+        self._trans = None
+        self._mesh_stale = True
+        self._normals = None
+        self.vertices = np.zeros((V, 3), np.float32)
+        self.joints = np.zeros((NUM_JOINTS, 3), np.float32)
+        self.mode = mode
+        self._trans = None if trans is None else _as_array(trans, "trans", (3,))
+        self.pose = self._pose if pose is None else pose
+        if self._trans is not None:
+            self.look_at(self._trans, extent=1.0)
+
+    # --- state --------------------------------------------------------------------------------------
+    @property
+    def pose(self) -> np.ndarray:
+        """``(24, 3)`` axis-angle shown now (``None`` after ``set_joints``). Setting it updates in place."""
+        return self._pose
+
+    @pose.setter
+    def pose(self, pose) -> None:
+        p = _as_array(pose, "pose", (NUM_JOINTS, 3))
+        t = None if self._trans is None else torch.from_numpy(self._trans)
+        with torch.no_grad():
+            out = self.body.forward(torch.from_numpy(p), t)
+        v = out.vertices.numpy().astype(np.float32)
+        j = out.joints.numpy().astype(np.float32)
+        if self._trans is None:  # no placement given: stand on the floor
+            lift = np.array([0, -v[:, 1].min(), 0], np.float32)
+            v, j = v + lift, j + lift
+        self._pose = p
+        self.show(v, j)
+
+    @property
+    def trans(self):
+        """``(3,)`` pelvis position, or ``None`` (stand on the floor). Setting it re-poses in place."""
+        return self._trans
+
+    @trans.setter
+    def trans(self, trans) -> None:
+        self._trans = None if trans is None else _as_array(trans, "trans", (3,))
+        if self._pose is not None:
+            self.pose = self._pose
+
+    @property
+    def mode(self) -> str:
+        return self._mode
+
+    @mode.setter
+    def mode(self, mode: str) -> None:
+        if mode not in MODES:
+            raise OohmgError(f"mode must be one of {MODES}, got {mode!r}")
+        if mode != "skeleton" and self._pose is None:
+            raise OohmgError("this viewer shows joints only (set_joints); set .pose to show the mesh")
+        self._mode = mode
+        self.mesh.visible = mode != "skeleton"
+        self.skeleton_lines.visible = self.joint_points.visible = mode != "mesh"
+        if mode != "skeleton" and self._mesh_stale:
+            self._send_mesh()
+
+    def show(self, vertices: np.ndarray, joints: np.ndarray, normals: np.ndarray | None = None) -> None:
+        """Show precomputed world ``(V, 3)`` vertices and ``(24, 3)`` joints (``MotionPlayer``'s fast path)."""
+        self.vertices, self.joints, self._normals = vertices, joints, normals
+        self.skeleton_position_attribute.array = _bone_arrays(joints)
+        self.joint_position_attribute.array = np.ascontiguousarray(joints, dtype=np.float32)
+        self._mesh_stale = True
+        if self._mode != "skeleton":  # a hidden mesh is sent when it is shown again
+            self._send_mesh()
+
+    def _send_mesh(self) -> None:
+        n = self._normals if self._normals is not None else vertex_normals(self.vertices, self.faces)
+        self.position_attribute.array = np.ascontiguousarray(self.vertices, dtype=np.float32)
+        self.normal_attribute.array = n
+        self._mesh_stale = False
+
+    def set_joints(self, joints) -> None:
+        """Show ``(24, 3)`` world joints as a skeleton only (no pose, so no mesh). A skeleton below the
+        floor (e.g. pelvis at the origin) is lifted so that its lowest joint stands on it."""
+        j = _as_array(joints, "joints", (NUM_JOINTS, 3))
+        if j[:, 1].min() < -0.05:
+            j = j - np.array([0, j[:, 1].min() - 0.02, 0], np.float32)
+        self._pose = None
+        self.vertices, self.joints, self._normals = self.vertices, j, None
+        self.skeleton_position_attribute.array = _bone_arrays(j)
+        self.joint_position_attribute.array = j
+        self.mode = "skeleton"
+
+    def look_at(self, centre, extent: float = 1.0) -> None:
+        """Aim the orbit at ``centre`` (x, z; y at chest height) and size the floor grid to ``extent``."""
+        c = np.asarray(centre, dtype=np.float64).reshape(3)
+        self.controls.target = [float(c[0]), 0.9, float(c[2])]
+        d = 3.4 + 0.8 * max(0.0, extent - 1.0)
+        self.camera.position = [float(c[0]) + 0.38 * d, 1.3, float(c[2]) + d]
+        size = float(2 * np.ceil(max(2.0, extent + 1.0)))
+        self.grid.position = [float(c[0]), 0.0, float(c[2])]
+        self.grid.scale = [size / 4, 1.0, size / 4]
+
+    # --- output for readers without a front end --------------------------------------------------------
+    def static_figure(self):
+        """A matplotlib ``Figure`` of what the viewer shows (``viz.pose_grid``, 3D view)."""
+        if self._pose is None:
+            return viz.pose_grid(self.joints[None], view="3d", panel_size=3.0, legend=True)
+        trans = None if self._trans is None else self._trans[None]
+        return viz.pose_grid(poses=self._pose[None], trans=trans, body=self.body, view="3d",
+                             mesh=self._mode != "skeleton", skeleton=self._mode != "mesh", panel_size=3.0)
+
+    def png(self, dpi: int = 80) -> bytes:
+        return viz.figure_png(self.static_figure(), dpi=dpi)
+
+    def __repr__(self) -> str:
+        return f"PoseViewer(mode={self._mode!r}, {len(self.faces)} faces)"
+
+    def _repr_mimebundle_(self, include=None, exclude=None, **kwargs):
+        return _bundle(self, include, exclude)
+
+
+def _bundle(widget, include, exclude) -> dict:
+    """The widget view (ipywidgets 8's own bundle) + a static PNG + a one-line text."""
+    data = W.VBox._repr_mimebundle_(widget) or {}  # None once the widget is closed
+    data["text/plain"] = repr(widget)
+    data["image/png"] = base64.b64encode(widget.png()).decode("ascii")
+    if include:
+        data = {k: v for k, v in data.items() if k in include}
+    if exclude:
+        data = {k: v for k, v in data.items() if k not in exclude}
+    return data
+
+
+def _motion_inputs(motion, trans, joints):
+    """-> (pose (T, 24, 3) | None, trans (T, 3) | None, joints (T, 24, 3) | None, fps | None)."""
+    fps = None
+    if motion is not None and hasattr(motion, "pose"):  # a data.Clip or anything like it
+        motion, trans, fps = motion.pose, getattr(motion, "trans", None), getattr(motion, "fps", None)
+    elif isinstance(motion, (tuple, list)) and len(motion) == 2 and trans is None:
+        motion, trans = motion
+    if (motion is None) == (joints is None):
+        raise OohmgError("MotionPlayer needs a clip, a pose (T, 24, 3) (with trans=), or joints= (T, 24, 3)")
+    if joints is not None:
+        return None, None, _as_array(joints, "joints", (-1, NUM_JOINTS, 3)), fps
+    p = _as_array(motion, "pose", (-1, NUM_JOINTS, 3))
+    t = None if trans is None else _as_array(trans, "trans", (len(p), 3))
+    return p, t, None, fps
+
+
+class MotionPlayer(W.VBox):
+    """Play a motion on a ``PoseViewer``: a ``Play`` clock jslinked to a frame slider, fps, loop, label.
+
+    motion: a ``data.Clip`` (``.pose``, ``.trans``, ``.fps``), a ``(T, 24, 3)`` pose with ``trans``
+    ``(T, 3)`` (or a ``(pose, trans)`` pair), or ``joints=`` ``(T, 24, 3)`` world joints (skeleton only).
+    ``fps`` defaults to the clip's, else 30. Without ``trans`` the motion is lifted once so that its
+    lowest vertex over all frames touches the floor.
+
+    Every frame's vertices, normals and joints are computed once here; moving the slider (the Play
+    widget does it in the browser) only assigns frame t's arrays to the viewer.
+    """
+
+    def __init__(self, motion=None, fps: float | None = None, body=None, mode: str = "mesh", loop: bool = True,
+                 *, trans=None, joints=None, width: int = 400, height: int = 400, **kwargs):
+        pose, trans, joints, clip_fps = _motion_inputs(motion, trans, joints)
+        fps = float(fps if fps is not None else clip_fps or 30)
+        if not np.isfinite(fps) or fps <= 0:
+            raise OohmgError(f"fps must be positive, got {fps}")
+        self.fps = fps
+        if joints is not None:  # skeleton only
+            if mode != "skeleton":
+                mode = "skeleton"
+            self.viewer = PoseViewer(body=body, mode="skeleton", width=width, height=height)
+            low = joints[..., 1].min()
+            self.frames_joints = joints - np.array([0, low - 0.02, 0], np.float32) if low < -0.05 else joints
+            self.frames_vertices = self.frames_normals = None
+        else:
+            self.viewer = PoseViewer(body=body, mode=mode, width=width, height=height)
+            b = self.viewer.body
+            vs, js = [], []
+            with torch.no_grad():
+                for a in range(0, len(pose), 256):  # chunks bound the memory of long clips
+                    out = b.forward(torch.from_numpy(pose[a:a + 256]),
+                                    None if trans is None else torch.from_numpy(trans[a:a + 256]))
+                    vs.append(out.vertices.numpy().astype(np.float32))
+                    js.append(out.joints.numpy().astype(np.float32))
+            v, j = np.concatenate(vs), np.concatenate(js)
+            if trans is None:
+                lift = np.array([0, -v[..., 1].min(), 0], np.float32)
+                v, j = v + lift, j + lift
+            self.frames_vertices, self.frames_joints = v, j
+            self.frames_normals = vertex_normals(v, self.viewer.faces)
+        self.pose, self.trans = pose, trans
+        T = len(self.frames_joints)
+        self.num_frames = T
+        root = self.frames_joints[:, 0]
+        self.viewer.look_at((root.max(0) + root.min(0)) / 2,
+                            extent=max(1.0, float(np.ptp(root[:, [0, 2]], axis=0).max())))
+
+        self.play = W.Play(value=0, min=0, max=T - 1, step=1, interval=int(round(1000 / fps)),
+                           repeat=bool(loop), show_repeat=False, description="play")
+        self.slider = W.IntSlider(value=0, min=0, max=T - 1, step=1, description="frame",
+                                  continuous_update=True, readout=False)
+        self._link = W.jslink((self.play, "value"), (self.slider, "value"))  # the clock runs in the browser
+        self.fps_control = W.BoundedIntText(value=int(round(fps)), min=1, max=240, description="fps",
+                                            layout=W.Layout(width="140px"))
+        self.loop_control = W.Checkbox(value=bool(loop), description="loop", indent=False,
+                                       layout=W.Layout(width="70px"))
+        self._loop_link = W.jslink((self.loop_control, "value"), (self.play, "repeat"))
+        self.label = W.Label()
+        self.slider.observe(self._on_frame, names="value")
+        self.fps_control.observe(self._on_fps, names="value")
+        self.loop_control.observe(lambda ch: setattr(self.play, "repeat", bool(ch["new"])), names="value")
+        controls = W.HBox([self.play, self.slider, self.label])
+        options = W.HBox([self.fps_control, self.loop_control])
+        super().__init__(children=[self.viewer, controls, options], **kwargs)
+        self._show(0)
+
+    @property
+    def frame(self) -> int:
+        return int(self.slider.value)
+
+    @frame.setter
+    def frame(self, t: int) -> None:
+        if not 0 <= int(t) < self.num_frames:
+            raise OohmgError(f"frame must be in [0, {self.num_frames - 1}], got {t}")
+        self.slider.value = int(t)
+
+    @property
+    def mode(self) -> str:
+        return self.viewer.mode
+
+    @mode.setter
+    def mode(self, mode: str) -> None:
+        if self.frames_vertices is None and mode != "skeleton":
+            raise OohmgError("this player was given joints only: mode must be 'skeleton'")
+        self.viewer.mode = mode
+
+    def _on_frame(self, change) -> None:
+        self._show(int(change["new"]))
+
+    def _on_fps(self, change) -> None:
+        self.play.interval = int(round(1000 / max(1, int(change["new"]))))
+
+    def _show(self, t: int) -> None:
+        if self.frames_vertices is None:
+            self.viewer.set_joints(self.frames_joints[t])
+        else:
+            self.viewer.show(self.frames_vertices[t], self.frames_joints[t], self.frames_normals[t])
+            if self.pose is not None:
+                self.viewer._pose = self.pose[t]
+                self.viewer._trans = None if self.trans is None else self.trans[t]
+        self.label.value = f"{t} / {self.num_frames - 1}   {t / self.fps:.2f} s"
+
+    # --- output for readers without a front end --------------------------------------------------------
+    def static_figure(self):
+        """A filmstrip of the motion (``viz.motion_filmstrip``)."""
+        return viz.motion_filmstrip(self.frames_joints, n=8, fps=self.fps)
+
+    def png(self, dpi: int = 80) -> bytes:
+        return viz.figure_png(self.static_figure(), dpi=dpi)
+
+    def __repr__(self) -> str:
+        return (f"MotionPlayer({self.num_frames} frames at {self.fps:g} fps, mode={self.mode!r}, "
+                f"{len(self.viewer.faces)} faces)")
+
+    def _repr_mimebundle_(self, include=None, exclude=None, **kwargs):
+        return _bundle(self, include, exclude)
