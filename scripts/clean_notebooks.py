@@ -2,8 +2,8 @@
 
 Usage: python scripts/clean_notebooks.py notebooks/*.ipynb [--check]
 With --check nothing is written and the exit status is 1 if any notebook is not clean.
-Outputs stay (so notebooks read well on a code host); removed: execution counts, cell ids' volatile
-metadata (execution timings, collapsed/scrolled), kernel/language info beyond the name, and the saved
+Outputs stay (so notebooks read well on a code host); execution counts are renumbered 1, 2, 3...; removed:
+cells' volatile metadata (execution timings, collapsed/scrolled), kernel/language info beyond the name, and the saved
 widget state (application/vnd.jupyter.widget-state+json) that ipywidgets writes into notebook metadata.
 Widget *views* in outputs are kept: JupyterLab shows the static image/png beside them.
 """
@@ -22,13 +22,17 @@ def clean(nb: dict) -> dict:
     if "language_info" in meta:
         meta["language_info"] = {"name": meta["language_info"].get("name", "python")}
     nb["metadata"] = meta
+    count = 0
     for cell in nb.get("cells", []):
         cell["metadata"] = {k: v for k, v in cell.get("metadata", {}).items() if k in KEEP_CELL_META}
         if cell["cell_type"] == "code":
-            cell["execution_count"] = None
+            # Renumber 1, 2, 3... as a fresh top-to-bottom run does (nbval needs a count on every cell that
+            # has outputs; the kernel's own counts change with every re-run).
+            count += 1
+            cell["execution_count"] = count
             for out in cell.get("outputs", []):
                 if "execution_count" in out:
-                    out["execution_count"] = None
+                    out["execution_count"] = count
     return nb
 
 
