@@ -28,7 +28,7 @@ def test_committed_notebook_is_clean(path):
 def test_notebook_was_run_top_to_bottom_and_ends_with_something_to_change(path):
     nb = json.loads(path.read_text())
     code = [c for c in nb["cells"] if c["cell_type"] == "code"]
-    assert all(c["outputs"] or not c["source"] for c in code[:1]), "the notebook is committed unexecuted"
+    assert sum(bool(c["outputs"]) for c in code) >= len(code) // 2, "the notebook is committed unexecuted"
     assert all("Traceback" not in json.dumps(c["outputs"]) for c in code), "a cell failed"
     md = [("".join(c["source"])) for c in nb["cells"] if c["cell_type"] == "markdown"]
     assert any("Your turn" in m for m in md[-3:]), "end with something the student can change"
