@@ -51,7 +51,8 @@ def _rest_offsets() -> torch.Tensor:
 
 REST_OFFSETS = _rest_offsets()
 # Height of the pelvis above the soles in the rest pose: the root translation that stands the body on y=0.
-PELVIS_HEIGHT = float(-(REST_OFFSETS[[1, 4, 7]].sum(0)[1]) + 0.02)
+# SMPL's ankle joint sits about 8.5 cm above the sole (the mannequin's soles are 0.981 m below the pelvis).
+PELVIS_HEIGHT = float(-(REST_OFFSETS[[1, 4, 7]].sum(0)[1]) + 0.085)
 
 
 def rest_joints(offsets: torch.Tensor | None = None) -> torch.Tensor:
