@@ -80,6 +80,78 @@ def cmd_demo(a) -> None:
     print(f"wrote {png} and {gif}", file=sys.stderr)
 
 
+# --- train -------------------------------------------------------------------------------------------
+
+# stage -> (module, training function, config class, extra keyword arguments)
+STAGES = {
+    "teacher": ("teacher_train", "train_teacher", "TeacherConfig", {}),
+    "prior": ("prior", "train_prior", "PriorConfig", {}),
+    "tpa": ("tpa", "train_tpa", "TPAConfig", {}),
+    "t2p": ("text2pose", "train_text2pose", "Text2PoseConfig", {}),
+    "motion": ("motion", "train_motion", "MotionConfig", {}),
+    "motion-vae": ("motion", "train_motion", "MotionConfig", {"vae": True}),
+}
+
+
+def _override(config, pairs: list[str]):
+    """Apply ``--set key=value`` overrides to a config dataclass, casting to the field's current type."""
+    import dataclasses
+    changes = {}
+    fields = {f.name: f for f in dataclasses.fields(config)}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or key not in fields:
+            known = ", ".join(sorted(fields))
+            raise OohmgError(f"--set {pair!r}: expected KEY=VALUE with KEY one of: {known}")
+        old = getattr(config, key)
+        try:
+            if isinstance(old, bool):
+                if value.lower() not in ("1", "0", "true", "false", "yes", "no"):
+                    raise ValueError(value)
+                changes[key] = value.lower() in ("1", "true", "yes")
+            elif isinstance(old, (int, float, str)):
+                changes[key] = type(old)(value)
+            elif isinstance(old, (tuple, list)):
+                changes[key] = type(old)(type(old[0])(v) for v in value.split(",")) if old else type(old)(value.split(","))
+            else:
+                changes[key] = json.loads(value)
+        except ValueError:
+            raise OohmgError(f"--set {key}: cannot read {value!r} as {type(old).__name__}") from None
+    return dataclasses.replace(config, **changes)
+
+
+def cmd_train(a) -> None:
+    import importlib
+    module, fn, cfg_cls, extra = STAGES[a.stage]
+    mod = importlib.import_module(f".{module}", __package__)
+    config_cls = getattr(mod, cfg_cls)
+    config = getattr(config_cls, a.config)()
+    if a.set:
+        config = _override(config, a.set)
+    kwargs = dict(extra)
+    if a.out:
+        kwargs["out"] = _check_writable(a.out)
+    if a.stage == "t2p":
+        kwargs.update({k: v for k, v in (("mode", a.mode), ("loss", a.loss), ("lambda_l2", a.lambda_l2)) if v is not None})
+    from .train import cleanup, init_distributed
+    init_distributed()            # no-op unless launched by torchrun
+    try:
+        getattr(mod, fn)(config, quick=a.quick, **kwargs)
+    finally:
+        cleanup()
+
+
+def cmd_bench(a) -> None:
+    from . import bench
+    if a.poses < 1 or a.repeats < 1:
+        raise OohmgError("bench: --poses and --repeats must be at least 1")
+    rep = bench.run(n_poses=a.poses, repeats=a.repeats, threads=a.threads)
+    if a.json:
+        print(json.dumps(rep, indent=2))
+    else:
+        print(bench.format_report(rep))
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="python -m oohmg_lite", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
@@ -104,6 +176,27 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--gif", default="demo.gif")
     s.add_argument("--size", type=int, default=224)
     s.set_defaults(fn=cmd_demo)
+
+    s = sub.add_parser("train", help="train a stage from scratch (resumable; runs under torchrun too)",
+                       description="Train one stage. --config lite runs in minutes on a laptop CPU; --config paper "
+                                   "uses the paper's sizes. Launch with `torchrun --nproc_per_node=N -m oohmg_lite "
+                                   "train ...` for data-parallel training.")
+    s.add_argument("stage", choices=list(STAGES))
+    s.add_argument("--config", choices=["lite", "paper"], default="lite")
+    s.add_argument("--quick", action="store_true", help="a smoke run of about a minute")
+    s.add_argument("--out", help="where to write the weights (default: the stage's own; assets/ for shipped ones)")
+    s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config field (repeatable)")
+    s.add_argument("--mode", choices=["random", "text", "random+text"], help="t2p: wordless (random) or text features")
+    s.add_argument("--loss", choices=["tpa", "score"], help="t2p: L_TPA (contrastive) or Score")
+    s.add_argument("--lambda-l2", dest="lambda_l2", type=float, help="t2p: weight of the latent L2 penalty")
+    s.set_defaults(fn=cmd_train)
+
+    s = sub.add_parser("bench", help="speed of each stage, measured side by side in one run (ratios)")
+    s.add_argument("--json", action="store_true")
+    s.add_argument("--poses", type=int, default=32)
+    s.add_argument("--repeats", type=int, default=3)
+    s.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    s.set_defaults(fn=cmd_bench)
     return p
 
 

@@ -1,0 +1,136 @@
+"""``python -m oohmg_lite bench``: the kit's speed, measured side by side in one run.
+
+Absolute times on a shared machine are noise; what the paper argues is a *ratio*: TPA replaces the
+original pipeline (render 5 views + image encoder) with one network call, and the generator replaces a
+per-text optimisation with one forward pass. So every number here is measured in the same process, on
+the same poses and texts, one after the other, and the report gives the ratios next to the times.
+
+Each measurement is the median of ``repeats`` runs after one warm-up. A stage whose shipped weights are
+missing is reported as skipped with the reason, never guessed.
+"""
+from __future__ import annotations
+
+import os
+import platform
+import statistics
+import time
+
+import torch
+
+from .errors import OohmgError
+
+TEXT = "a person raising both arms above the head"
+
+
+def _median_seconds(fn, repeats: int) -> float:
+    fn()  # warm-up: first calls pay for lazy loading and allocation
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def machine() -> dict:
+    return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+            "cpu_count": os.cpu_count(), "torch": torch.__version__, "torch_threads": torch.get_num_threads(),
+            "cuda": torch.cuda.is_available()}
+
+
+def run(n_poses: int = 32, repeats: int = 3, frames: int = 60, threads: int | None = None, seed: int = 0) -> dict:
+    """Measure every available stage; returns a JSON-ready dict of settings, times, ratios and skips."""
+    if threads:
+        torch.set_num_threads(threads)
+    torch.manual_seed(seed)
+    from . import data
+    bank = data.pose_bank()
+    idx = torch.randperm(len(bank), generator=torch.Generator().manual_seed(seed))[:n_poses]
+    poses = bank[idx]
+    out: dict = {"settings": {"n_poses": n_poses, "repeats": repeats, "frames": frames, "text": TEXT, "seed": seed},
+                 "machine": machine(), "results": {}, "ratios": {}, "skipped": {}}
+    res, skipped = out["results"], out["skipped"]
+
+    def attempt(name, fn):
+        try:
+            fn()
+        except OohmgError as e:
+            skipped[name] = str(e)
+
+    state: dict = {}
+
+    def render_stage():
+        from .render import Renderer
+        for size in (64, 224):
+            r = Renderer(image_size=size)
+            s = _median_seconds(lambda: r.render(poses, progress=False), repeats)
+            res[f"render_5views_{size}px_poses_per_s"] = n_poses / s
+
+    def teacher_stage():
+        from .teacher import load_teacher
+        t = state["teacher"] = load_teacher("mini")
+        s = _median_seconds(lambda: t.original_pipeline(poses), repeats)
+        res["original_pipeline_poses_per_s"] = n_poses / s
+
+    def tpa_stage():
+        from .tpa import load_tpa
+        tpa = state["tpa"] = load_tpa()
+        with torch.no_grad():  # the same axis-angle poses the pipeline renders; TPA converts them to 6D
+            s = _median_seconds(lambda: tpa.encode_pose(poses), repeats)
+        res["tpa_poses_per_s"] = n_poses / s
+
+    def t2p_stage():
+        from .text2pose import load_text2pose
+        g = state["t2p"] = load_text2pose()
+        res["text_to_pose_ms"] = 1000 * _median_seconds(lambda: g.generate([TEXT]), repeats)
+
+    def vposer_stage():
+        from .baselines import VPoserOptimize
+        from .prior import load_prior
+        opt = VPoserOptimize(state["tpa"], load_prior())
+        res["vposer_optimize_ms"] = 1000 * _median_seconds(lambda: opt.generate([TEXT]), repeats)
+        res["vposer_optimize_steps"] = opt.last_run.steps
+
+    def motion_stage():
+        from .baselines import Interpolation
+        from .motion import load_motion_model
+        from .prompts import pose_prompt
+        model, g = load_motion_model(), state["t2p"]
+
+        def text_to_motion():
+            prompt = pose_prompt(TEXT, T=frames, generator=g)
+            return model.complete_poses({f: k.pose for f, k in prompt.keys.items()}, frames)
+        res["text_to_motion_ms"] = 1000 * _median_seconds(text_to_motion, repeats)
+        interp = Interpolation()
+        res["interpolation_ms"] = 1000 * _median_seconds(lambda: interp.generate_motion(TEXT, frames), repeats)
+
+    attempt("render", render_stage)
+    attempt("original_pipeline", teacher_stage)
+    attempt("tpa", tpa_stage)
+    attempt("text_to_pose", t2p_stage)
+    if "tpa" in state:
+        attempt("vposer_optimize", vposer_stage)
+    if "t2p" in state:
+        attempt("text_to_motion", motion_stage)
+
+    r = out["ratios"]
+    if "tpa_poses_per_s" in res and "original_pipeline_poses_per_s" in res:
+        r["tpa_speedup_over_original_pipeline"] = res["tpa_poses_per_s"] / res["original_pipeline_poses_per_s"]
+    if "text_to_pose_ms" in res and "vposer_optimize_ms" in res:
+        r["generator_speedup_over_vposer_optimize"] = res["vposer_optimize_ms"] / res["text_to_pose_ms"]
+    if "text_to_motion_ms" in res and "interpolation_ms" in res:
+        r["text_to_motion_over_interpolation_time"] = res["text_to_motion_ms"] / res["interpolation_ms"]
+    return out
+
+
+def format_report(rep: dict) -> str:
+    lines = [f"oohmg-lite bench: {rep['settings']['n_poses']} poses, median of {rep['settings']['repeats']}, "
+             f"torch {rep['machine']['torch']} on {rep['machine']['cpu_count']} CPUs "
+             f"({rep['machine']['torch_threads']} threads)"]
+    for k, v in rep["results"].items():
+        lines.append(f"  {k:34s} {v:12.2f}")
+    for k, v in rep["ratios"].items():
+        lines.append(f"  {k:34s} {v:12.1f}x")
+    for k, why in rep["skipped"].items():
+        lines.append(f"  {k:34s} skipped: {why}")
+    return "\n".join(lines)
