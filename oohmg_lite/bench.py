@@ -128,9 +128,9 @@ def format_report(rep: dict) -> str:
              f"torch {rep['machine']['torch']} on {rep['machine']['cpu_count']} CPUs "
              f"({rep['machine']['torch_threads']} threads)"]
     for k, v in rep["results"].items():
-        lines.append(f"  {k:34s} {v:12.2f}")
+        lines.append(f"  {k:40s} {v:12.2f}")
     for k, v in rep["ratios"].items():
-        lines.append(f"  {k:34s} {v:12.1f}x")
+        lines.append(f"  {k:40s} {v:12.1f}x")
     for k, why in rep["skipped"].items():
-        lines.append(f"  {k:34s} skipped: {why}")
+        lines.append(f"  {k:40s} skipped: {why}")
     return "\n".join(lines)
