@@ -29,3 +29,4 @@ dependencies:
       - pytest>=7
       - nbval>=0.10
       - pytest-timeout>=2.1
+      - playwright>=1.49

@@ -48,6 +48,20 @@ def _as_array(x, name: str, shape: tuple) -> np.ndarray:
     return np.ascontiguousarray(a)
 
 
+def _look_quaternion(eye, target, up=(0.0, 1.0, 0.0)) -> tuple:
+    """``(x, y, z, w)`` rotation that points a three.js camera (which looks down its -z) from eye at target.
+
+    pythreejs applies ``OrbitControls.target`` to the camera only on the first drag; until then the camera
+    looks at the origin and cuts off the head. Setting the orientation ourselves frames the body at once.
+    """
+    from scipy.spatial.transform import Rotation
+    z = np.subtract(eye, target, dtype=np.float64)
+    z /= np.linalg.norm(z)
+    x = np.cross(up, z)
+    x /= np.linalg.norm(x)
+    return tuple(float(v) for v in Rotation.from_matrix(np.stack([x, np.cross(z, x), z], 1)).as_quat())
+
+
 def vertex_normals(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """``(..., V, 3)`` -> ``(..., V, 3)`` unit normals, area-weighted over the faces around each vertex."""
     from scipy.sparse import csr_matrix
@@ -138,6 +152,7 @@ class PoseViewer(W.VBox):
                                            self.camera, three.AmbientLight(color="white", intensity=0.5)],
                                  background=background)
         self.controls = three.OrbitControls(controlling=self.camera, target=[0.0, 0.9, 0.0])
+        self.camera.quaternion = _look_quaternion(self.camera.position, self.controls.target)
         self.renderer = three.Renderer(camera=self.camera, scene=self.scene, controls=[self.controls],
                                        width=int(width), height=int(height), antialias=True,
                                        background=background, background_opacity=1.0)
@@ -236,6 +251,7 @@ class PoseViewer(W.VBox):
         self.controls.target = [float(c[0]), 0.9, float(c[2])]
         d = 3.4 + 0.8 * max(0.0, extent - 1.0)
         self.camera.position = [float(c[0]) + 0.38 * d, 1.3, float(c[2]) + d]
+        self.camera.quaternion = _look_quaternion(self.camera.position, self.controls.target)
         size = float(2 * np.ceil(max(2.0, extent + 1.0)))
         self.grid.position = [float(c[0]), 0.0, float(c[2])]
         self.grid.scale = [size / 4, 1.0, size / 4]
