@@ -80,6 +80,80 @@ def cmd_demo(a) -> None:
     print(f"wrote {png} and {gif}", file=sys.stderr)
 
 
+# --- texts in, poses out (retrieve, pose) ------------------------------------------------------------
+
+def _read_texts(a) -> list[str]:
+    """TEXT... or --file FILE (one text per line; blank lines skipped), validated by the teacher's rules."""
+    from .teacher import check_texts
+    if a.file and a.texts:
+        raise OohmgError("give texts or --file, not both")
+    if a.file:
+        try:
+            with open(a.file, encoding="utf-8") as f:
+                texts = [line.strip() for line in f if line.strip()]
+        except (OSError, UnicodeDecodeError) as e:
+            raise OohmgError(f"cannot read {a.file}: {getattr(e, 'strerror', None) or e}") from None
+        if not texts:
+            raise OohmgError(f"{a.file} holds no text")
+    else:
+        texts = a.texts
+        if not texts:
+            raise OohmgError("give at least one TEXT, or --file FILE")
+    return check_texts(texts)
+
+
+def _pose_record(pose) -> dict:
+    """The body-frame JSON of one (24, 3) axis-angle pose: pelvis at the origin, y up, facing +z."""
+    import torch
+    from . import skeleton
+    pose = pose.detach().float().clone()
+    pose[0] = 0  # body frame: the root's orientation is the frame
+    joints = skeleton.forward_kinematics(pose)
+    return {"joint_names": skeleton.JOINT_NAMES, "axis_angle": _round(pose), "joints": _round(joints)}
+
+
+def cmd_retrieve(a) -> None:
+    from .teacher import load_bank, load_teacher
+    texts = _read_texts(a)
+    teacher, bank = load_teacher("mini"), load_bank()
+    feats = teacher.encode_text(texts)
+    scores = feats @ bank.features.T
+    best = scores.argmax(-1)
+    for t, i, row in zip(texts, best.tolist(), scores):
+        rec = _pose_record(bank.poses[i])
+        _emit({"text": t, "score": round(float(row[i]), 4), "joint_names": rec["joint_names"], "joints": rec["joints"]})
+
+
+POSE_METHODS = ("wordless", "text", "matching", "optimize", "vposer-optimize")
+
+
+def pose_generator(method: str):
+    """The object whose ``generate(texts) -> (N, 24, 3)`` implements ``method`` (the CLI's --method)."""
+    if method == "wordless":
+        from .text2pose import load_text2pose
+        return load_text2pose()
+    if method == "text":
+        from .text2pose import TEXT_CHECKPOINT, load_text2pose
+        return load_text2pose(TEXT_CHECKPOINT)
+    from . import baselines
+    if method == "matching":
+        return baselines.Matching()
+    from .prior import load_prior
+    from .tpa import load_tpa
+    if method == "optimize":
+        return baselines.Optimize(load_tpa())
+    return baselines.VPoserOptimize(load_tpa(), load_prior())
+
+
+def cmd_pose(a) -> None:
+    import torch
+    texts = _read_texts(a)
+    torch.manual_seed(a.seed)
+    poses = pose_generator(a.method).generate(texts)
+    for t, p in zip(texts, poses):
+        _emit({"text": t, "method": a.method, **_pose_record(p)})
+
+
 # --- train -------------------------------------------------------------------------------------------
 
 # stage -> (module, training function, config class, extra keyword arguments)
@@ -176,6 +250,20 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--gif", default="demo.gif")
     s.add_argument("--size", type=int, default=224)
     s.set_defaults(fn=cmd_demo)
+
+    s = sub.add_parser("retrieve", help="zero-shot retrieval: the bank pose that best matches each text")
+    s.add_argument("texts", nargs="*", metavar="TEXT")
+    s.add_argument("--file", help="one text per line")
+    s.add_argument("--jsonl", action="store_true", help="one JSON object per text (the default output)")
+    s.set_defaults(fn=cmd_retrieve)
+
+    s = sub.add_parser("pose", help="text to pose (default: the wordless generator)")
+    s.add_argument("texts", nargs="*", metavar="TEXT")
+    s.add_argument("--file", help="one text per line")
+    s.add_argument("--method", choices=POSE_METHODS, default="wordless")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--jsonl", action="store_true", help="one JSON object per text (the default output)")
+    s.set_defaults(fn=cmd_pose)
 
     s = sub.add_parser("train", help="train a stage from scratch (resumable; runs under torchrun too)",
                        description="Train one stage. --config lite runs in minutes on a laptop CPU; --config paper "
