@@ -72,10 +72,10 @@ def check_images(images) -> torch.Tensor:
     return images
 
 
-def _batches(n: int, batch_size: int, desc: str):
-    """Index ranges of a long batch, with a progress bar when it is long enough to wait for."""
+def _batches(n: int, batch_size: int, desc: str, long: int = _PROGRESS_MIN):
+    """Index ranges of a batch, with a progress bar when it is at least ``long`` (worth waiting for)."""
     starts = range(0, n, batch_size)
-    return tqdm(starts, desc=desc, leave=False) if n >= _PROGRESS_MIN else starts
+    return tqdm(starts, desc=desc, leave=False) if n >= long else starts
 
 
 class Teacher:
@@ -122,14 +122,13 @@ class Teacher:
     def original_pipeline(self, poses, batch_size: int = 64) -> torch.Tensor:
         """AvatarCLIP's pipeline: ``(N, 24, 3)`` axis-angle -> body -> 5 views at ``image_size`` -> image
         encoder -> mean feature ``(N, D)``. Rendering dominates the cost (see ``render.py``)."""
-        from .render import Renderer  # rendering needs OpenGL; import it only when a pose is rendered
-
         poses = torch.as_tensor(poses, dtype=torch.float32)
         if poses.ndim != 3 or poses.shape[1:] != (24, 3):
             raise OohmgError(f"poses must have shape (N, 24, 3), got {tuple(poses.shape)}")
         renderer = _renderer(self.image_size)
         out = [self.encode_images(renderer.render(poses[s:s + batch_size]))
-               for s in _batches(len(poses), batch_size, f"{self.name}: original pipeline")]
+               for s in _batches(len(poses), batch_size, f"{self.name}: original pipeline",
+                                 long=2 * batch_size)]
         return torch.cat(out)
 
 
@@ -137,7 +136,7 @@ _RENDERERS: dict[int, object] = {}
 
 
 def _renderer(size: int):
-    from .render import Renderer
+    from .render import Renderer  # needs OpenGL: imported only when a pose is rendered
 
     if size not in _RENDERERS:
         _RENDERERS[size] = Renderer(size)
@@ -200,15 +199,17 @@ class MiniArch:
     """Sizes of the mini teacher's two towers (stored in its checkpoint)."""
     dim: int = 256           # joint feature size D
     image_size: int = 64     # render size of each view
-    width: int = 32          # channels of the first conv; doubled at each of 4 stride-2 stages (max 8x)
+    width: int = 16          # channels of the first conv; doubled at each of 4 stride-2 stages (max 8x)
+    double: bool = False     # two convs per stage instead of one
     text_hidden: int = 512   # hidden width of the text projection
 
 
 class ViewEncoder(nn.Module):
     """Image tower: one view ``(B, 3, S, S)`` in [0, 1] -> ``(B, D)``.
 
-    Four stride-2 conv stages, then a linear layer over the whole ``S/16 x S/16`` map: a pose is *where*
-    the limbs are, so the spatial layout is kept instead of pooled away.
+    Four stride-2 conv stages (``arch.double``: two convs per stage), then a linear layer over the whole
+    ``S/16 x S/16`` map: a pose is *where* the limbs are, so the spatial layout is kept, not pooled away.
+    One conv per stage is 3x cheaper and what a shared 2-core CPU affords (``TeacherConfig.lite``).
     """
 
     def __init__(self, arch: MiniArch):
@@ -218,9 +219,10 @@ class ViewEncoder(nn.Module):
         layers = []
         for i in range(4):
             layers += [nn.Conv2d(chans[i], chans[i + 1], 3, stride=2, padding=1, bias=False),
-                       nn.BatchNorm2d(chans[i + 1]), nn.ReLU(inplace=True),
-                       nn.Conv2d(chans[i + 1], chans[i + 1], 3, padding=1, bias=False),
                        nn.BatchNorm2d(chans[i + 1]), nn.ReLU(inplace=True)]
+            if arch.double:
+                layers += [nn.Conv2d(chans[i + 1], chans[i + 1], 3, padding=1, bias=False),
+                           nn.BatchNorm2d(chans[i + 1]), nn.ReLU(inplace=True)]
         self.convs = nn.Sequential(*layers)
         side = arch.image_size // 16
         self.out = nn.Sequential(nn.Flatten(), nn.Dropout(0.1), nn.Linear(8 * w * side * side, arch.dim))
@@ -264,6 +266,12 @@ class MiniTeacher(nn.Module, Teacher):
         b, v = images.shape[:2]
         f = F.normalize(self.view_encoder(_to_float_chw(images.flatten(0, 1), self.image_size)), dim=-1)
         return F.normalize(f.reshape(b, v, -1).mean(1), dim=-1)
+
+    def forward(self, images: torch.Tensor, sentence_emb: torch.Tensor):
+        """Training step's forward: uint8 ``(B, V, S, S, 3)`` renders and ``(B, 384)`` caption embeddings ->
+        ``(B, B)`` logits ``exp(logit_scale) * img @ txt.T`` (CLIP's, clamped at 100 as CLIP does)."""
+        scale = self.logit_scale.clamp(max=float(np.log(100))).exp()
+        return scale * self.image_features(images) @ self.text_features(sentence_emb).T
 
     # Teacher hooks ---------------------------------------------------------------------------------
     def _text(self, texts):
@@ -375,7 +383,8 @@ def _local_openclip_weights(open_clip, arch: str, tag: str, cache_dir: str | Non
         parts = hub.rstrip("/").split("/")
         repo_id, prefix = "/".join(parts[:2]), "/".join(parts[2:])
         for fname in ("open_clip_model.safetensors", "open_clip_pytorch_model.bin"):
-            got = try_to_load_from_cache(repo_id, f"{prefix}/{fname}" if prefix else fname, cache_dir=cache_dir)
+            name = f"{prefix}/{fname}" if prefix else fname
+            got = try_to_load_from_cache(repo_id, name, cache_dir=cache_dir)
             if isinstance(got, str) and os.path.exists(got):
                 return got, cfg
         looked.append(f"the Hugging Face cache ({cache_dir or '~/.cache/huggingface/hub'}) for {repo_id}")

@@ -1,0 +1,590 @@
+"""The pretrained motion model: a masked motion generator, and the unconditioned motion VAE of the metric.
+
+Supplementary Sec. 1, "Pretrained motion generator":
+
+    "the motion encoder takes in a motion with 6D-rotation representations and two tokens for mean and
+    standard deviation. The predicted mean and standard of the encoder are used to sample latent code via
+    the reparameterization trick. The motion generator takes the latent code and randomly masks motion as
+    input to reconstruct the complete motion. [...] λ_KL is set as 1e-4 empirically. [...] During
+    inference, the values of the latent code are set as 0."
+
+and Sec. 2.6: "In-distrib. also uses reconstruction loss of a pretrained motion VAE [...] similar to the
+architecture of ACTOR without condition input. The KL loss term is 1e-4."
+
+**Motion representation** (``to_features`` / ``from_features``), ``F = 136`` numbers per frame:
+
+    [0:126]   21 body joints, 6D ("rows"), relative to their parents
+    [126:132] root orientation with its heading (yaw) removed, 6D: the tilt of the pelvis
+    [132]     root height y, metres (so a jump leaves the ground)
+    [133:135] root horizontal velocity (x, z) in the heading frame of the frame, metres / second
+    [135]     heading (yaw) velocity, radians / second
+
+The paper only says "6D-rotation representations"; a motion also moves through the world, so the kit
+adds the root channels that the character-animation literature uses. Heading and horizontal position are
+given as velocities in the body's own heading frame: the features do not change when a motion is turned
+about y or moved over the floor, so a walk learnt facing one way works facing any way (the random yaw
+augmentation this makes unnecessary), and ``from_features`` integrates them back into a path that travels.
+Heading is the yaw of the pelvis's forward axis (+z); where that axis points straight up or down (lying
+face down) it is ill-defined, but the round trip stays exact because the heading-free root orientation
+absorbs whatever heading was chosen.
+
+**Sizes.** Windows of ``window = 60`` frames at ``fps = 20`` (3 s): the kit's 15 DeepMimic clips last
+0.8 to 4.4 s, so shorter crops are padded (``TransformerNet``'s ``pad_mask``) and the model learns every
+length up to 60. ``MotionConfig.paper()``: 8 layers, 8 heads, hidden 1024, batch 64, lr 1e-4 cosine,
+λ_KL 1e-4; ``lite()``: minutes on two CPU cores.
+
+**Masks.** A known frame reveals its 21 body joints, and with probability ``p_root`` its root orientation;
+height and velocities are never revealed (a text-generated pose has none). Unknown entries are replaced by
+a learned mask token, one value per feature (BERT's [MASK], applied per entry so that part of a frame can
+be given). Training keeps 1 to 5 key frames at random positions, frame 0 among them with probability
+``p_first``; the loss is the mean squared error of all real (non-padded) frames in normalised feature
+units (key frames weighted ``key_weight`` times in ``lite()``, so the motion passes through its prompt),
+plus λ_KL times the KL divergence.
+
+One addition of the kit: with probability ``p_zero_latent`` the generator is trained with z = 0, the
+latent it gets at inference; with λ_KL = 1e-4 the posterior means stay far from 0 and a generator that
+never saw z = 0 would meet it only at test time (``paper()`` sets it to 0, as the paper describes).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from .errors import OohmgError
+from .nets import TransformerNet
+from .rotations import (axis_angle_to_matrix, matrix_to_axis_angle, matrix_to_rotation_6d,
+                        rotation_6d_to_matrix)
+from .skeleton import NUM_BODY_JOINTS, NUM_JOINTS, forward_kinematics
+
+MOTION_ASSET = "motion/motion_lite.pt"
+VAE_ASSET = "motion/motion_vae_lite.pt"
+MADE_BY = "python -m oohmg_lite train motion --config lite"
+VAE_MADE_BY = "python -m oohmg_lite train motion-vae --config lite"
+LICENCE = "MIT (kit); trained on DeepMimic clips (zlib; CMU/SFU mocap)"
+
+BODY = slice(0, 126)
+ROOT = slice(126, 132)
+HEIGHT = 132
+VEL = slice(133, 135)
+YAW_VEL = 135
+NUM_FEATURES = 136
+
+
+# ------------------------------------------------------------------------------------------ representation
+def _yaw_matrix(psi: torch.Tensor) -> torch.Tensor:
+    """``(...)`` angles -> ``(..., 3, 3)`` rotations about +y (maps +z to ``(sin psi, 0, cos psi)``)."""
+    c, s = torch.cos(psi), torch.sin(psi)
+    o, z = torch.ones_like(psi), torch.zeros_like(psi)
+    return torch.stack([c, z, s, z, o, z, -s, z, c], -1).reshape(psi.shape + (3, 3))
+
+
+def _wrap(a: torch.Tensor) -> torch.Tensor:
+    return torch.remainder(a + math.pi, 2 * math.pi) - math.pi
+
+
+def to_features(pose: torch.Tensor, trans: torch.Tensor, fps: float = 20.0) -> torch.Tensor:
+    """``pose (..., T, 24, 3)`` axis-angle, ``trans (..., T, 3)`` -> ``(..., T, 136)`` features.
+
+    Velocities are forward differences times ``fps``; the last frame repeats the one before it.
+    """
+    if not isinstance(pose, torch.Tensor) or pose.dim() < 3 or pose.shape[-2:] != (NUM_JOINTS, 3):
+        raise OohmgError(f"pose must have shape (T, 24, 3), got {tuple(getattr(pose, 'shape', ()))}")
+    if not isinstance(trans, torch.Tensor) or trans.shape != pose.shape[:-2] + (3,):
+        raise OohmgError(f"trans must have shape {tuple(pose.shape[:-2]) + (3,)}, got "
+                         f"{tuple(getattr(trans, 'shape', ()))}")
+    if not (torch.isfinite(pose).all() and torch.isfinite(trans).all()):
+        raise OohmgError("pose or trans contains NaN or infinite values")
+    R = axis_angle_to_matrix(pose)
+    Rroot = R[..., 0, :, :]
+    fwd = Rroot[..., :, 2]
+    psi = torch.atan2(fwd[..., 0], fwd[..., 2])                                     # (..., T)
+    Ryaw = _yaw_matrix(psi)
+    root_local = Ryaw.transpose(-1, -2) @ Rroot
+    T = pose.shape[-3]
+    if T > 1:
+        d = trans[..., 1:, :] - trans[..., :-1, :]
+        d = (Ryaw[..., :-1, :, :].transpose(-1, -2) @ d[..., None])[..., 0]
+        vel = torch.cat([d, d[..., -1:, :]], -2)[..., [0, 2]] * fps
+        dpsi = _wrap(psi[..., 1:] - psi[..., :-1])
+        yaw_vel = torch.cat([dpsi, dpsi[..., -1:]], -1) * fps
+    else:
+        vel = trans.new_zeros(trans.shape[:-1] + (2,))
+        yaw_vel = psi.new_zeros(psi.shape)
+    body = matrix_to_rotation_6d(R[..., 1:22, :, :]).flatten(-2)
+    return torch.cat([body, matrix_to_rotation_6d(root_local), trans[..., 1:2], vel, yaw_vel[..., None]], -1)
+
+
+def from_features(feats: torch.Tensor, fps: float = 20.0, heading0: float | torch.Tensor = 0.0,
+                  origin: tuple[float, float] | torch.Tensor = (0.0, 0.0)) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(..., T, 136)`` -> ``pose (..., T, 24, 3)`` (hands at rest), ``trans (..., T, 3)``.
+
+    Integrates the heading from ``heading0`` (radians) and the horizontal path from ``origin`` (x, z);
+    ``to_features`` followed by this with the first frame's heading and position gives back the motion.
+    """
+    if not isinstance(feats, torch.Tensor) or feats.dim() < 2 or feats.shape[-1] != NUM_FEATURES:
+        raise OohmgError(f"motion features must have shape (T, {NUM_FEATURES}), got "
+                         f"{tuple(getattr(feats, 'shape', ()))}")
+    heading0 = torch.as_tensor(heading0, dtype=feats.dtype)
+    origin = torch.as_tensor(origin, dtype=feats.dtype)
+    steps = feats[..., :-1, YAW_VEL] / fps
+    psi = torch.cat([torch.zeros_like(feats[..., :1, YAW_VEL]), torch.cumsum(steps, -1)], -1)
+    psi = psi + heading0[..., None]
+    Ryaw = _yaw_matrix(psi)
+    v = feats[..., VEL]
+    v3 = torch.stack([v[..., 0], torch.zeros_like(v[..., 0]), v[..., 1]], -1)
+    d = (Ryaw @ v3[..., None])[..., 0] / fps                                          # world steps
+    xz = torch.cat([torch.zeros_like(d[..., :1, :]), torch.cumsum(d[..., :-1, :], -2)], -2)[..., [0, 2]]
+    xz = xz + origin[..., None, :]
+    trans = torch.stack([xz[..., 0], feats[..., HEIGHT], xz[..., 1]], -1)
+    body = rotation_6d_to_matrix(feats[..., BODY].unflatten(-1, (NUM_BODY_JOINTS, 6)))
+    root = Ryaw @ rotation_6d_to_matrix(feats[..., ROOT])
+    eye = torch.eye(3, dtype=feats.dtype).expand(feats.shape[:-1] + (2, 3, 3))
+    R = torch.cat([root[..., None, :, :], body, eye], -3)
+    return matrix_to_axis_angle(R), trans
+
+
+def feature_joints(feats: torch.Tensor, fps: float = 20.0, trajectory: bool = True) -> torch.Tensor:
+    """``(..., T, 136)`` -> ``(..., T, 24, 3)`` joint positions. ``trajectory=False``: the pelvis stays above
+    the origin at its height and the heading stays 0, so errors of the integrated path do not count."""
+    if trajectory:
+        pose, trans = from_features(feats, fps)
+        return forward_kinematics(pose, trans)
+    f = feats.clone()
+    f[..., VEL] = 0
+    f[..., YAW_VEL] = 0
+    pose, trans = from_features(f, fps)
+    return forward_kinematics(pose, trans)
+
+
+def body_error(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Per-frame mean per-joint position error (metres) of the body alone (root at identity and the origin):
+    ``(..., T, 136)`` x2 -> ``(..., T)``. What interpolating body poses can be compared on."""
+    def joints(f):
+        body = rotation_6d_to_matrix(f[..., BODY].unflatten(-1, (NUM_BODY_JOINTS, 6)))
+        eye = torch.eye(3, dtype=f.dtype).expand(f.shape[:-1] + (1, 3, 3))
+        return forward_kinematics(torch.cat([eye, body, eye, eye], -3))
+    return (joints(a) - joints(b)).norm(dim=-1).mean(-1)
+
+
+# ------------------------------------------------------------------------------------------------- config
+@dataclass
+class MotionConfig:
+    """Sizes and training settings. ``vae=True``: the unconditioned motion VAE of the In-distrib. metric."""
+
+    vae: bool = False
+    hidden: int = 1024
+    layers: int = 8
+    heads: int = 8
+    dropout: float = 0.1
+    latent_dim: int = 256
+    fps: float = 20.0
+    window: int = 60
+    min_len: int = 16
+    steps: int = 100000
+    batch_size: int = 64
+    lr: float = 1e-4
+    lambda_kl: float = 1e-4
+    max_keys: int = 5
+    p_first: float = 0.3
+    p_root: float = 0.5
+    p_zero_latent: float = 0.0
+    key_weight: float = 1.0     # loss weight of the key frames relative to the frames to fill
+    speeds: tuple = (0.8, 1.0, 1.25)
+    val_fraction: float = 0.25
+    seed: int = 0
+
+    @classmethod
+    def paper(cls, vae: bool = False) -> "MotionConfig":
+        return cls(vae=vae)
+
+    @classmethod
+    def lite(cls, vae: bool = False) -> "MotionConfig":
+        """About 10-15 minutes on one busy CPU core (measured 14-18 min at load 8); 2.4 MB of weights."""
+        return cls(vae=vae, hidden=128, layers=2, heads=4, latent_dim=32, steps=3000, batch_size=16,
+                   lr=5e-4, p_zero_latent=0.0 if vae else 0.1, key_weight=1.0 if vae else 4.0,
+                   min_len=16 if vae else 8)
+
+    @classmethod
+    def quick(cls, vae: bool = False) -> "MotionConfig":
+        """Seconds: for tests and smoke runs."""
+        return replace(cls.lite(vae), hidden=32, layers=1, heads=2, latent_dim=16, steps=60, batch_size=16)
+
+
+# -------------------------------------------------------------------------------------------------- models
+class MaskedMotionModel(nn.Module):
+    """Motion encoder + generator (supplementary Sec. 1). Works on features normalised by the training
+    set's mean and std (buffers ``feat_mean`` / ``feat_std``, saved with the weights).
+
+    - ``encode(x (N, T, 136), pad (N, T)) -> mu, logvar (N, latent_dim)``: a ``TransformerNet`` over the
+      frames with two learned prefix tokens whose outputs are the mean and the log-variance.
+    - ``generate(z (N, latent_dim), x, known (N, T, 136) bool, pad) -> (N, T, 136)``: a ``TransformerNet``
+      over the latent (projected to one prefix token) and the masked motion.
+    """
+
+    def __init__(self, config: MotionConfig | None = None):
+        super().__init__()
+        self.config = c = config or MotionConfig.lite()
+        self.encoder = TransformerNet(NUM_FEATURES, c.latent_dim, c.hidden, c.layers, c.heads, c.dropout,
+                                      max_len=c.window)
+        self.dist_tokens = nn.Parameter(0.02 * torch.randn(2, c.hidden))
+        self.generator = TransformerNet(NUM_FEATURES, NUM_FEATURES, c.hidden, c.layers, c.heads, c.dropout,
+                                        max_len=c.window)
+        self.latent_proj = nn.Linear(c.latent_dim, c.hidden)
+        self.mask_token = nn.Parameter(torch.zeros(NUM_FEATURES))
+        self.register_buffer("feat_mean", torch.zeros(NUM_FEATURES))
+        self.register_buffer("feat_std", torch.ones(NUM_FEATURES))
+
+    # -- normalisation ----------------------------------------------------------------------------------------
+    def set_normalisation(self, feats: torch.Tensor) -> None:
+        """Mean and std over ``(M, 136)`` training frames. The std is floored (0.1 for rotations, 0.05 for
+        the root channels) so that joints the 15 clips hardly move do not blow up a prompt that moves them."""
+        std = feats.std(0)
+        floor = torch.full_like(std, 0.05)
+        floor[:ROOT.stop] = 0.1
+        self.feat_mean.copy_(feats.mean(0))
+        self.feat_std.copy_(torch.maximum(std, floor))
+
+    def normalise(self, feats: torch.Tensor) -> torch.Tensor:
+        return (feats - self.feat_mean) / self.feat_std
+
+    def denormalise(self, x: torch.Tensor) -> torch.Tensor:
+        return x * self.feat_std + self.feat_mean
+
+    # -- the two networks -------------------------------------------------------------------------------------
+    def encode(self, x: torch.Tensor, pad: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        out = self.encoder(x, prefix=self.dist_tokens, pad_mask=pad)
+        return out[:, 0], out[:, 1]
+
+    def generate(self, z: torch.Tensor, x: torch.Tensor, known: torch.Tensor,
+                 pad: torch.Tensor | None = None) -> torch.Tensor:
+        x_in = torch.where(known, x, self.mask_token.to(x.dtype))
+        return self.generator(x_in, prefix=self.latent_proj(z)[:, None], pad_mask=pad)[:, 1:]
+
+    def forward(self, x: torch.Tensor, known: torch.Tensor, pad: torch.Tensor | None = None,
+                zero_latent: torch.Tensor | None = None) -> dict:
+        """Training pass on normalised ``x (N, T, 136)``. ``zero_latent (N,)`` bool: samples whose generator
+        gets z = 0 (the inference latent) instead of the sampled one."""
+        mu, logvar = self.encode(x, pad)
+        z = mu + torch.randn_like(mu) * torch.exp(0.5 * logvar)
+        if zero_latent is not None:
+            z = torch.where(zero_latent[:, None], torch.zeros_like(z), z)
+        return {"pred": self.generate(z, x, known, pad), "mu": mu, "logvar": logvar}
+
+    # -- inference ----------------------------------------------------------------------------------------------
+    @torch.no_grad()
+    def complete(self, known: torch.Tensor, mask: torch.Tensor, paste_known: bool = False) -> torch.Tensor:
+        """Fill a partly known motion with latent 0 (Sec. 1: "During inference, the values of the latent code
+        are set as 0").
+
+        known: ``(T, 136)`` or ``(N, T, 136)`` features (values where ``mask`` is False are ignored);
+        mask: ``(T,)`` / ``(N, T)`` bool (True: the frame's body and root orientation are known) or
+        ``(..., T, 136)`` bool per feature. ``T <= config.window``. Returns features of ``known``'s shape;
+        the model's own prediction at the known frames too, unless ``paste_known``.
+        """
+        single = known.dim() == 2
+        x = known[None] if single else known
+        if x.dim() != 3 or x.shape[-1] != NUM_FEATURES:
+            raise OohmgError(f"known must have shape (T, {NUM_FEATURES}) or (N, T, {NUM_FEATURES}), got "
+                             f"{tuple(known.shape)}")
+        n, T, _ = x.shape
+        if not 1 <= T <= self.config.window:
+            raise OohmgError(f"the motion model completes 1 to {self.config.window} frames, got T={T}")
+        m = mask[None] if single else mask
+        if m.dtype != torch.bool:
+            raise OohmgError("mask must be a bool tensor")
+        if m.shape == (n, T):
+            m = frame_mask_to_features(m, root=True)
+        if m.shape != x.shape:
+            raise OohmgError(f"mask must have shape {(T,) if single else (n, T)} or that of known, got "
+                             f"{tuple(mask.shape)}")
+        was = self.training
+        self.eval()
+        try:
+            x = x.to(self.feat_mean)
+            z = x.new_zeros(n, self.config.latent_dim)
+            out = self.denormalise(self.generate(z, self.normalise(x), m.to(x.device)))
+        finally:
+            self.train(was)
+        if paste_known:
+            out = torch.where(m.to(out.device), x, out)
+        return out[0] if single else out
+
+    def complete_poses(self, frames: dict, T: int, with_root: bool = True,
+                       paste_known: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+        """Complete a motion from key poses: ``{frame index: (24, 3) or (21, 3) axis-angle}`` -> ``pose
+        (T, 24, 3)``, ``trans (T, 3)`` (starting above the origin, heading 0).
+
+        A ``(24, 3)`` pose also gives the root orientation (its heading is dropped: the representation has
+        none), unless ``with_root=False``; a ``(21, 3)`` pose gives the body only.
+        """
+        if not isinstance(frames, dict) or not frames:
+            raise OohmgError("frames must be a non-empty dict {frame index: pose}")
+        T = int(T)
+        if not 1 <= T <= self.config.window:
+            raise OohmgError(f"the motion model completes 1 to {self.config.window} frames, got T={T}")
+        known = torch.zeros(T, NUM_FEATURES)
+        mask = torch.zeros(T, NUM_FEATURES, dtype=torch.bool)
+        for t, p in frames.items():
+            if not isinstance(t, int) or not 0 <= t < T:
+                raise OohmgError(f"key frame index {t!r} is outside 0..{T - 1}")
+            p = torch.as_tensor(p, dtype=torch.float32)
+            if p.shape == (NUM_BODY_JOINTS, 3):
+                p, root = torch.cat([p.new_zeros(1, 3), p, p.new_zeros(2, 3)]), False
+            elif p.shape == (NUM_JOINTS, 3):
+                root = with_root
+            else:
+                raise OohmgError(f"key pose at frame {t} must have shape (24, 3) or (21, 3), got {tuple(p.shape)}")
+            known[t] = to_features(p[None], torch.zeros(1, 3), self.config.fps)[0]
+            mask[t, BODY] = True
+            mask[t, ROOT] = root
+        return from_features(self.complete(known, mask, paste_known=paste_known), self.config.fps)
+
+
+def frame_mask_to_features(frame_mask: torch.Tensor, root: bool = True) -> torch.Tensor:
+    """``(..., T)`` bool known frames -> ``(..., T, 136)`` bool: body (and root orientation) entries known."""
+    m = torch.zeros(frame_mask.shape + (NUM_FEATURES,), dtype=torch.bool, device=frame_mask.device)
+    m[..., BODY] = frame_mask[..., None]
+    if root:
+        m[..., ROOT] = frame_mask[..., None]
+    return m
+
+
+class MotionVAE(MaskedMotionModel):
+    """ACTOR-like motion VAE without conditions (supplementary Sec. 2.6): the same encoder, and a decoder
+    that sees only the latent and the frames' positions (the generator with every frame masked)."""
+
+    def __init__(self, config: MotionConfig | None = None):
+        super().__init__(config or MotionConfig.lite(vae=True))
+
+    def forward(self, x, known=None, pad=None, zero_latent=None):
+        return super().forward(x, torch.zeros_like(x, dtype=torch.bool), pad)
+
+    @torch.no_grad()
+    def reconstruction_error(self, feats: torch.Tensor, pad: torch.Tensor | None = None,
+                             trajectory: bool = False) -> torch.Tensor:
+        """The motion In-distrib. metric: ``(N, T, 136)`` features -> ``(N,)`` mean per-joint position error
+        (metres) of ``decode(mu(x))`` against ``x``, over the frames that ``pad (N, T)`` does not mark as
+        padding. Joints come from ``feature_joints``: by default without the integrated path (pose, root
+        tilt and height count; heading and travel do not), because a small velocity error integrates into a
+        drift that grows with time and would swamp the pose; ``trajectory=True`` includes it."""
+        if feats.dim() == 2:
+            feats = feats[None]
+        if feats.dim() != 3 or feats.shape[-1] != NUM_FEATURES or not 1 <= feats.shape[1] <= self.config.window:
+            raise OohmgError(f"motion features must have shape (N, T <= {self.config.window}, {NUM_FEATURES}), "
+                             f"got {tuple(feats.shape)}")
+        if not torch.isfinite(feats).all():
+            raise OohmgError("motion features contain NaN or infinite values")
+        was = self.training
+        self.eval()
+        try:
+            x = self.normalise(feats)
+            mu, _ = self.encode(x, pad)
+            rec = self.denormalise(self.generate(mu, x, torch.zeros_like(x, dtype=torch.bool), pad))
+        finally:
+            self.train(was)
+        if pad is not None:  # padded frames: copy the input so they add no error and no integrated drift
+            rec = torch.where(pad[..., None], feats, rec)
+        fps = self.config.fps
+        err = (feature_joints(rec, fps, trajectory) - feature_joints(feats, fps, trajectory)).norm(dim=-1).mean(-1)
+        w = torch.ones_like(err) if pad is None else (~pad).to(err)
+        return (err * w).sum(-1) / w.sum(-1)
+
+
+# ----------------------------------------------------------------------------------------------- data
+def motion_sequences(config: MotionConfig, clips=None) -> dict[str, list[torch.Tensor]]:
+    """Feature sequences for training and validation: ``{"train": [(T_i, 136)], "val": [...]}``.
+
+    Every clip and its mirror (``data.mirror_clip``) at each speed of ``config.speeds`` (resampled with
+    ``data.resample``, then read at ``config.fps``). Each sequence is split in time: its last
+    ``val_fraction`` is held out, so validation frames are never seen in training.
+    """
+    from . import data
+    clips = data.load_clips() if clips is None else list(clips)
+    clips = clips + [data.mirror_clip(c) for c in clips]
+    out = {"train": [], "val": [], "names": []}
+    for c in clips:
+        for s in config.speeds:
+            r = data.resample(c, config.fps / s)
+            f = to_features(r.pose, r.trans, config.fps)
+            cut = max(2, int(round(len(f) * (1 - config.val_fraction))))
+            out["train"].append(f[:cut])
+            out["val"].append(f[cut:])
+            out["names"].append(f"{c.name}@{s}")
+    return out
+
+
+def make_batch_fn(seqs: list[torch.Tensor], config: MotionConfig):
+    """``batch_fn(step, B, generator) -> {"x", "pad", "known", "zero_latent"}`` for ``train.fit``: random
+    crops of 16..60 frames (padded to ``window``), and random key-frame masks."""
+    W = config.window
+    lens = torch.tensor([len(s) for s in seqs])
+    weights = lens.float()
+
+    def batch_fn(step: int, B: int, gen: torch.Generator) -> dict:
+        x = torch.zeros(B, W, NUM_FEATURES)
+        pad = torch.ones(B, W, dtype=torch.bool)
+        frames = torch.zeros(B, W, dtype=torch.bool)
+        root = torch.rand(B, generator=gen) < config.p_root
+        idx = torch.multinomial(weights, B, replacement=True, generator=gen)
+        for b in range(B):
+            s = seqs[int(idx[b])]
+            hi = min(W, len(s))
+            lo = min(config.min_len, hi)
+            L = hi if torch.rand(1, generator=gen) < 0.5 else int(torch.randint(lo, hi + 1, (1,), generator=gen))
+            start = int(torch.randint(0, len(s) - L + 1, (1,), generator=gen))
+            x[b, :L] = s[start:start + L]
+            pad[b, :L] = False
+            k = int(torch.randint(1, config.max_keys + 1, (1,), generator=gen))
+            keys = torch.randperm(L, generator=gen)[:k]
+            frames[b, keys] = True
+            if torch.rand(1, generator=gen) < config.p_first:
+                frames[b, 0] = True
+        known = frame_mask_to_features(frames, root=False)
+        known[..., ROOT] = frames[..., None] & root[:, None, None]
+        zero = torch.rand(B, generator=gen) < config.p_zero_latent
+        # Trim to the longest crop: the padding past it would only cost attention time.
+        n = int((~pad).sum(1).max())
+        return {"x": x[:, :n], "pad": pad[:, :n], "known": known[:, :n], "zero_latent": zero}
+
+    return batch_fn
+
+
+def motion_loss(model: nn.Module, batch: dict, lambda_kl: float,
+                key_weight: float = 1.0) -> tuple[torch.Tensor, dict]:
+    """Weighted MSE over the real frames (normalised units; key frames count ``key_weight`` times, so
+    that the motion passes through its prompt) + ``lambda_kl`` * KL(q(z|x) || N(0, I))."""
+    inner = model.module if isinstance(model, nn.parallel.DistributedDataParallel) else model
+    x = inner.normalise(batch["x"])
+    out = model(x, batch["known"], batch["pad"], batch["zero_latent"])
+    w = (~batch["pad"]).to(x) * (1 + (key_weight - 1) * batch["known"].any(-1).to(x))
+    rec = (((out["pred"] - x) ** 2).mean(-1) * w).sum() / w.sum()
+    mu, logvar = out["mu"], out["logvar"]
+    kl = (0.5 * (mu ** 2 + logvar.exp() - 1 - logvar)).sum(-1).mean()
+    return rec + lambda_kl * kl, {"rec": rec.detach(), "kl": kl.detach()}
+
+
+# ------------------------------------------------------------------------------------------ evaluation
+def _interpolate_keys(target: torch.Tensor, keys: list[int]) -> torch.Tensor:
+    """Body features interpolated linearly between key frames (held before the first and after the last):
+    the Interpolation baseline, for comparison. ``(T, 136)`` -> ``(T, 136)``."""
+    T = len(target)
+    out = target.clone()
+    ks = sorted(keys)
+    for t in range(T):
+        if t <= ks[0]:
+            out[t] = target[ks[0]]
+        elif t >= ks[-1]:
+            out[t] = target[ks[-1]]
+        else:
+            j = max(i for i in range(len(ks)) if ks[i] <= t)
+            a, b = ks[j], ks[j + 1]
+            w = (t - a) / (b - a)
+            out[t] = (1 - w) * target[a] + w * target[b]
+    return out
+
+
+@torch.no_grad()
+def evaluate_completion(model: MaskedMotionModel, seqs: list[torch.Tensor], n_keys: int = 3,
+                        min_len: int = 8) -> dict:
+    """Complete each sequence (cropped to ``window``) from ``n_keys`` evenly spaced key frames (first and
+    last included) with latent 0. Returns mean per-joint body position errors in metres: ``key`` at the key
+    frames, ``other`` at the rest, and ``interp_other`` for linear interpolation of the key poses."""
+    key_err, other_err, interp_err = [], [], []
+    for s in seqs:
+        s = s[: model.config.window]
+        T = len(s)
+        if T < min_len:
+            continue
+        keys = sorted({int(round(i * (T - 1) / (n_keys - 1))) for i in range(n_keys)})
+        fm = torch.zeros(T, dtype=torch.bool)
+        fm[keys] = True
+        pred = model.complete(s, fm)
+        e = body_error(pred, s)
+        key_err.append(e[fm])
+        other_err.append(e[~fm])
+        interp_err.append(body_error(_interpolate_keys(s, keys), s)[~fm])
+    cat = lambda xs: float(torch.cat(xs).mean()) if xs else float("nan")  # noqa: E731
+    return {"key": cat(key_err), "other": cat(other_err), "interp_other": cat(interp_err),
+            "sequences": len(key_err)}
+
+
+@torch.no_grad()
+def evaluate_vae(model: MotionVAE, seqs: list[torch.Tensor], min_len: int = 16) -> float:
+    """Mean ``reconstruction_error`` (metres) over the sequences (cropped to ``window``)."""
+    errs = [float(model.reconstruction_error(s[: model.config.window][None]))
+            for s in seqs if len(s) >= min_len]
+    return sum(errs) / max(1, len(errs))
+
+
+# ------------------------------------------------------------------------------------------- training
+def train_motion(config: MotionConfig | None = None, quick: bool = False, out: str | Path | None = None,
+                 vae: bool = False, progress: bool = True, ckpt_path: str | Path | None = None,
+                 register: bool = False, clips=None) -> MaskedMotionModel:
+    """Train the masked motion model (or, with ``vae`` / ``config.vae``, the motion VAE) with ``train.fit``
+    (runs under ``torchrun``). Saves to ``out`` with the held-out errors in the metadata; with
+    ``register`` the file (inside ``assets/``) is recorded in the manifest."""
+    from . import train
+    vae = vae or (config is not None and config.vae)
+    config = MotionConfig.quick(vae) if quick else replace(config or MotionConfig.lite(vae), vae=vae)
+    seqs = motion_sequences(config, clips)
+    torch.manual_seed(config.seed)
+    model = (MotionVAE if vae else MaskedMotionModel)(config)
+    model.set_normalisation(torch.cat(seqs["train"]))
+    hist = train.fit(model, make_batch_fn(seqs["train"], config),
+                     lambda m, b: motion_loss(m, b, config.lambda_kl, config.key_weight),
+                     steps=config.steps, lr=config.lr, batch_size=config.batch_size, grad_clip=1.0,
+                     ckpt_path=ckpt_path, config=config, progress=progress, seed=config.seed,
+                     log_every=max(1, min(50, config.steps // 20)),
+                     desc="motion-vae" if vae else "motion")
+    model.eval()
+    model.history = hist
+    if train.is_main():
+        if vae:
+            held = {"train_recon_m": evaluate_vae(model, seqs["train"]),
+                    "val_recon_m": evaluate_vae(model, seqs["val"])}
+        else:
+            tr, va = evaluate_completion(model, seqs["train"]), evaluate_completion(model, seqs["val"])
+            held = {"train_3keys": tr, "val_3keys": va}
+        model.held_out = held
+        if out is not None:
+            meta = {"steps": config.steps, "final_loss": hist["loss"][-1] if hist["loss"] else None,
+                    "held_out": held, "val_split": f"last {config.val_fraction:.0%} of every clip"}
+            train.save_weights(model, out, config, **meta)
+            if register:
+                from .assets import assets_dir, register_asset
+                name = Path(out).resolve().relative_to(assets_dir().resolve()).as_posix()
+                register_asset(name, made_by=VAE_MADE_BY if vae else MADE_BY, licence=LICENCE,
+                               config=train.as_plain(config), **meta)
+    return model
+
+
+_CACHE: dict = {}
+
+
+def _load(path, cls):
+    from .train import read_weights
+    key = str(path)
+    if key not in _CACHE:
+        w = read_weights(key)
+        cfg = dict(w["config"] or {})
+        if "speeds" in cfg:
+            cfg["speeds"] = tuple(cfg["speeds"])
+        model = cls(MotionConfig(**{k: v for k, v in cfg.items() if k in MotionConfig.__dataclass_fields__}))
+        model.load_state_dict(w["model"])
+        model.eval().requires_grad_(False)
+        _CACHE[key] = model
+    return _CACHE[key]
+
+
+def load_motion_model(path: str | Path | None = None) -> MaskedMotionModel:
+    """The shipped masked motion model (hash-checked, eval mode, frozen), or one saved by ``train_motion``."""
+    return _load(path or MOTION_ASSET, MaskedMotionModel)
+
+
+def load_motion_vae(path: str | Path | None = None) -> MotionVAE:
+    """The shipped motion VAE of the In-distrib. metric (hash-checked, eval mode, frozen)."""
+    return _load(path or VAE_ASSET, MotionVAE)
