@@ -1,0 +1,201 @@
+"""The foundation model: interface, checkpoint safety, the training pipeline, and retrieval quality.
+
+Interface tests run on the shipped mini teacher (``assets/teacher/mini.pt``) when it is in the manifest,
+else on a quick-trained one. Quality tests need the shipped weights and pose bank.
+"""
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from oohmg_lite.assets import read_manifest
+from oohmg_lite.errors import OohmgError
+from oohmg_lite import teacher as T
+
+DATA = Path(__file__).parent / "data"
+SHIPPED = T.CHECKPOINT in read_manifest()["files"] and T.BANK in read_manifest()["files"]
+needs_shipped = pytest.mark.skipif(not SHIPPED, reason="assets/teacher/mini.pt and bank not shipped yet")
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    """One quick training run (a few hundred poses, 40 steps) into a temporary folder."""
+    from oohmg_lite.teacher_train import train_teacher
+
+    d = tmp_path_factory.mktemp("teacher")
+    report = train_teacher("lite", quick=True, out=d / "mini.pt", cache_dir=d / "cache", progress=False)
+    return d, report
+
+
+@pytest.fixture(scope="module")
+def teacher(request):
+    if SHIPPED:
+        return T.load_teacher("mini")
+    d, _ = request.getfixturevalue("quick_run")
+    return T.load_teacher(checkpoint=d / "mini.pt")
+
+
+def _views(n, size, seed=0):
+    return np.random.default_rng(seed).integers(0, 256, size=(n, 5, size, size, 3), dtype=np.uint8)
+
+
+def test_shapes_and_normalisation(teacher):
+    txt = teacher.encode_text(["arms up", "a person squatting down low", "kneel"])
+    img = teacher.encode_images(_views(2, teacher.image_size))
+    assert txt.shape == (3, teacher.dim) and img.shape == (2, teacher.dim)
+    assert torch.allclose(txt.norm(dim=-1), torch.ones(3), atol=1e-5)
+    assert torch.allclose(img.norm(dim=-1), torch.ones(2), atol=1e-5)
+    # other image sizes are resized to the teacher's
+    assert teacher.encode_images(_views(1, 2 * teacher.image_size)).shape == (1, teacher.dim)
+
+
+def test_view_averaging(teacher):
+    views = _views(1, teacher.image_size, seed=3)
+    one = teacher.encode_images(views[:, :1])
+    assert torch.allclose(teacher.encode_images(np.repeat(views[:, :1], 5, axis=1)), one, atol=1e-5)
+    # the mean of the per-view unit features, renormalised
+    per = torch.cat([teacher.encode_images(views[:, v:v + 1]) for v in range(5)])
+    want = torch.nn.functional.normalize(per.mean(0, keepdim=True), dim=-1)
+    assert torch.allclose(teacher.encode_images(views), want, atol=1e-4)
+    assert (want - one).norm() > 1e-3
+
+
+def test_deterministic_and_batch_independent(teacher):
+    texts = ["lean back", "a person standing on one leg", "squat with both arms raised"]
+    a = teacher.encode_text(texts)
+    assert torch.equal(a, teacher.encode_text(texts))
+    assert torch.allclose(a[1:2], teacher.encode_text(texts[1:2]), atol=1e-5)
+    v = _views(3, teacher.image_size, seed=5)
+    assert torch.allclose(teacher.encode_images(v)[2:], teacher.encode_images(v[2:]), atol=1e-5)
+
+
+@pytest.mark.parametrize("bad", ["arms up", [], [""], ["   \n"], ["x" * (T.MAX_TEXT_CHARS + 1)], [3], None])
+def test_bad_texts(teacher, bad):
+    with pytest.raises(OohmgError):
+        teacher.encode_text(bad)
+
+
+def test_bad_images(teacher):
+    with pytest.raises(OohmgError, match="uint8"):
+        teacher.encode_images(np.zeros((1, 5, 64, 64, 3), np.float32))
+    with pytest.raises(OohmgError, match="N, V, H, W, 3"):
+        teacher.encode_images(np.zeros((5, 64, 64, 3), np.uint8))
+
+
+def test_unknown_teacher():
+    with pytest.raises(OohmgError, match="unknown teacher"):
+        T.load_teacher("clip-large")
+
+
+def test_tampered_checkpoint(tmp_path, monkeypatch, teacher):
+    src = tmp_path / "src.pt"
+    torch.save(teacher.state(), src)
+    # a manifest-listed asset whose bytes changed: the hash check refuses it
+    assets = tmp_path / "assets"
+    (assets / "teacher").mkdir(parents=True)
+    shutil.copy(src, assets / T.CHECKPOINT)
+    monkeypatch.setenv("OOHMG_ASSETS", str(assets))
+    from oohmg_lite.assets import register_asset
+    register_asset(T.CHECKPOINT, made_by="test", licence="MIT")
+    assert isinstance(T.load_mini(), T.MiniTeacher)
+    blob = bytearray((assets / T.CHECKPOINT).read_bytes())
+    blob[len(blob) // 2] ^= 0xFF
+    (assets / T.CHECKPOINT).write_bytes(bytes(blob))
+    with pytest.raises(OohmgError, match="sha256"):
+        T.load_mini()
+    # a file given by path, with its hash: refused too; garbage without a hash: cannot be loaded
+    with pytest.raises(OohmgError, match="sha256"):
+        T.load_mini(assets / T.CHECKPOINT, expected_sha256="0" * 64)
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a checkpoint")
+    with pytest.raises(OohmgError):
+        T.load_teacher(checkpoint=junk)
+
+
+def test_quick_training_loss_falls(quick_run):
+    d, report = quick_run
+    assert report["loss"]["last"] < 0.9 * report["loss"]["first"], report["loss"]
+    assert (d / "mini.pt").exists() and (d / "bank.npz").exists()
+    bank = T.load_bank(d / "bank.npz")
+    assert bank.poses.shape[1:] == (24, 3) and bank.features.shape == (len(bank), 256)
+    assert (bank.poses[:, 0] == 0).all()  # the bank holds root-identity poses only (TPA's input)
+    # renders are cached: a second call of the renderer cache does not re-render
+    from oohmg_lite.teacher_train import build_poses, render_cached, TeacherConfig
+    poses, _ = build_poses(TeacherConfig.lite().quick())
+    assert len(list((d / "cache").glob("renders_*.npy"))) == 1
+    assert render_cached(poses, 64, d / "cache").shape == (len(poses), 5, 64, 64, 3)
+
+
+def test_original_pipeline_matches_render_then_encode(teacher):
+    from oohmg_lite.captions import example_pose
+    from oohmg_lite.render import Renderer
+
+    poses = torch.stack([example_pose("arms up"), example_pose("squat")])
+    f = teacher.original_pipeline(poses)
+    g = teacher.encode_images(Renderer(teacher.image_size).render(poses, progress=False))
+    assert f.shape == (2, teacher.dim) and torch.allclose(f, g, atol=1e-5)
+    with pytest.raises(OohmgError, match="N, 24, 3"):
+        teacher.original_pipeline(torch.zeros(2, 21, 3))
+
+
+# ---------------------------------------------------------------------------------------------
+# Quality of the shipped model
+# ---------------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def bank():
+    return T.load_bank()
+
+
+@needs_shipped
+def test_bank(bank, teacher):
+    assert len(bank) >= 4000 and bank.features.shape == (len(bank), teacher.dim)
+    assert torch.allclose(bank.features.norm(dim=-1), torch.ones(len(bank)), atol=2e-3)
+    assert (bank.poses[:, 0] == 0).all()
+    # the stored features are the original pipeline's (float16 storage)
+    idx = torch.tensor([0, len(bank) // 2, len(bank) - 1])
+    f = teacher.original_pipeline(bank.poses[idx])
+    assert (f * bank.features[idx]).sum(-1).min() > 0.995
+
+
+@needs_shipped
+def test_held_out_caption_retrieval(teacher):
+    """Fresh poses and captions drawn with unseen seeds: text->pose recall far above chance."""
+    from oohmg_lite.captions import captions, concept_poses, random_pose_within_limits
+    from oohmg_lite.skeleton import forward_kinematics
+    from oohmg_lite.teacher_train import face_cameras, recall_at
+
+    rng = np.random.default_rng(12345)
+    cp, _ = concept_poses(4, rng)
+    poses = torch.cat([face_cameras(cp), face_cameras(random_pose_within_limits(rng, 96))])
+    texts = list(captions(forward_kinematics(poses), seed=98765))
+    sim = teacher.encode_text(texts) @ teacher.original_pipeline(poses).T
+    r = recall_at(sim)
+    n = len(poses)  # 200: chance is R@1 0.005, R@5 0.025; the shipped model measured 0.185 / 0.58
+    print(f"held-out N={n}: text->pose R@1 {r['R@1']:.3f} R@5 {r['R@5']:.3f}")
+    assert r["R@1"] > 0.10 and r["R@5"] > 0.40
+
+
+@needs_shipped
+def test_paraphrases(teacher, bank):
+    """Free-form texts the captioner never writes: the best bank pose shows the named concept."""
+    from oohmg_lite.captions import concepts
+    from oohmg_lite.skeleton import forward_kinematics
+
+    rows = [json.loads(l) for l in (DATA / "paraphrases.jsonl").read_text().splitlines() if l.strip()]
+    top = bank.nearest(teacher.encode_text([r["text"] for r in rows]), k=1)[:, 0]
+    shown = concepts(forward_kinematics(bank.poses[top]))
+    hits = np.array([r["concept"] in s for r, s in zip(rows, shown)])
+    per = {}
+    for r, h in zip(rows, hits):
+        per.setdefault(r["concept"], []).append(h)
+    # chance: the mean over the file's texts of the share of bank poses showing the text's concept
+    all_shown = concepts(forward_kinematics(bank.poses))
+    chance = np.mean([np.mean([r["concept"] in s for s in all_shown]) for r in rows])
+    print(f"paraphrase top-1 accuracy {hits.mean():.3f} (chance {chance:.3f});",
+          {c: round(float(np.mean(v)), 2) for c, v in per.items()})
+    # the shipped model measured 0.589 (33 of 56) against a chance of 0.042
+    assert hits.mean() > max(0.5, 8 * chance), (hits.mean(), chance)
