@@ -133,8 +133,8 @@ def pose_generator(method: str):
         from .text2pose import load_text2pose
         return load_text2pose()
     if method == "text":
-        from .text2pose import TEXT_CHECKPOINT, load_text2pose
-        return load_text2pose(TEXT_CHECKPOINT)
+        from .text2pose import load_text2pose
+        return load_text2pose("text2pose/t2p_text_lite.pt")  # made by: train t2p --mode text
     from . import baselines
     if method == "matching":
         return baselines.Matching()
@@ -156,15 +156,27 @@ def cmd_pose(a) -> None:
 
 # --- train -------------------------------------------------------------------------------------------
 
-# stage -> (module, training function, config class, extra keyword arguments)
+# stage -> (module, training function, config class, extra keyword arguments, shipped lite weights)
 STAGES = {
-    "teacher": ("teacher_train", "train_teacher", "TeacherConfig", {}),
-    "prior": ("prior", "train_prior", "PriorConfig", {}),
-    "tpa": ("tpa", "train_tpa", "TPAConfig", {}),
-    "t2p": ("text2pose", "train_text2pose", "Text2PoseConfig", {}),
-    "motion": ("motion", "train_motion", "MotionConfig", {}),
-    "motion-vae": ("motion", "train_motion", "MotionConfig", {"vae": True}),
+    "teacher": ("teacher_train", "train_teacher", "TeacherConfig", {}, "teacher/mini.pt"),
+    "prior": ("prior", "train_prior", "PriorConfig", {}, "prior/vposer_lite.pt"),
+    "tpa": ("tpa", "train_tpa", "TPAConfig", {}, "tpa/tpa_lite.pt"),
+    "t2p": ("text2pose", "train_text2pose", "Text2PoseConfig", {"evaluate": "pipeline"}, "text2pose/t2p_wordless_lite.pt"),
+    "motion": ("motion", "train_motion", "MotionConfig", {}, "motion/motion_lite.pt"),
+    "motion-vae": ("motion", "train_motion", "MotionConfig", {"vae": True}, "motion/motion_vae_lite.pt"),
 }
+
+
+def _default_out(a) -> Path:
+    """lite: the shipped file in assets/ (that is how it was made); paper or quick: runs/STAGE_CONFIG.pt."""
+    from .assets import REPO_ROOT, assets_dir
+    shipped = STAGES[a.stage][4]
+    if a.stage == "t2p" and a.mode not in (None, "random"):
+        shipped = f"text2pose/t2p_{a.mode.replace('+', '_')}_lite.pt"
+    if a.config == "lite" and not a.quick and not a.set:
+        return assets_dir() / shipped
+    suffix = "_quick" if a.quick else ""
+    return REPO_ROOT / "runs" / f"{a.stage}_{a.config}{suffix}.pt"
 
 
 def _override(config, pairs: list[str]):
@@ -196,23 +208,27 @@ def _override(config, pairs: list[str]):
 
 def cmd_train(a) -> None:
     import importlib
-    module, fn, cfg_cls, extra = STAGES[a.stage]
+    from .assets import assets_dir
+    module, fn, cfg_cls, extra, _ = STAGES[a.stage]
     mod = importlib.import_module(f".{module}", __package__)
-    config_cls = getattr(mod, cfg_cls)
-    config = getattr(config_cls, a.config)()
+    config = getattr(getattr(mod, cfg_cls), a.config)()
     if a.set:
         config = _override(config, a.set)
-    kwargs = dict(extra)
-    if a.out:
-        kwargs["out"] = _check_writable(a.out)
+    out = _check_writable(a.out) if a.out else _default_out(a)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    kwargs = dict(extra, out=out)
+    if a.stage != "teacher":  # the teacher records itself (weights and bank) when it writes into assets/
+        kwargs["register"] = out.resolve().is_relative_to(assets_dir().resolve())
     if a.stage == "t2p":
         kwargs.update({k: v for k, v in (("mode", a.mode), ("loss", a.loss), ("lambda_l2", a.lambda_l2)) if v is not None})
-    from .train import cleanup, init_distributed
+    from .train import cleanup, init_distributed, is_main
     init_distributed()            # no-op unless launched by torchrun
     try:
         getattr(mod, fn)(config, quick=a.quick, **kwargs)
     finally:
         cleanup()
+    if is_main():
+        print(f"wrote {out}", file=sys.stderr)
 
 
 def cmd_bench(a) -> None:

@@ -1,0 +1,180 @@
+"""Text-to-pose: noise features (Eq. 5), L_TPA and the Score loss, the L2 term, training, shipped generator."""
+import math
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from oohmg_lite import text2pose as t2p
+from oohmg_lite.assets import read_manifest
+from oohmg_lite.errors import OohmgError
+
+# Measured with the shipped wordless generator (its manifest entry has the report); margins below.
+SHIPPED_MIN_CONCEPT_ACC = 0.45  # measured 0.5769 (15 of 26 prompts); chance ~0.026
+
+
+def _shipped(*names):
+    files = read_manifest()["files"]
+    missing = [n for n in names if n not in files]
+    if missing:
+        pytest.skip(f"shipped asset(s) not built yet: {missing}")
+
+
+# ---------------------------------------------------------------------------------------------- noise
+def test_noise_features_are_half_normal_half_uniform_with_a_bias():
+    g = torch.Generator().manual_seed(0)
+    f, raw, bias, is_normal = t2p.noise_features(4001, 256, g, return_raw=True)
+    assert f.shape == (4001, 256) and int(is_normal.sum()) == 2000
+    assert torch.allclose(f.norm(dim=-1), torch.ones(4001), atol=1e-5)
+    normal, uniform = raw[is_normal], raw[~is_normal]
+    assert float(normal.mean()) == pytest.approx(0.0, abs=0.01)
+    assert float(normal.std()) == pytest.approx(1.0, abs=0.01)
+    assert float(normal.abs().max()) > 3.5                        # tails a uniform cannot have
+    kurt = float(((normal - normal.mean()) ** 4).mean() / normal.var() ** 2)
+    assert kurt == pytest.approx(3.0, abs=0.05)                   # Gaussian
+    assert float(uniform.abs().max()) <= 1.0
+    assert float(uniform.var()) == pytest.approx(1 / 3, abs=0.01)
+    kurt_u = float(((uniform - uniform.mean()) ** 4).mean() / uniform.var() ** 2)
+    assert kurt_u == pytest.approx(1.8, abs=0.05)                 # uniform
+    assert bias.shape == (4001, 1) and float(bias.abs().max()) <= 1.0
+    assert float(bias.var()) == pytest.approx(1 / 3, abs=0.03)
+    # the bias is one scalar per row, subtracted before normalising (the fragment's sign)
+    assert torch.allclose(f, F.normalize(raw - bias, dim=-1))
+    # both kinds appear in any slice of the batch (a DDP rank's)
+    assert 0.3 < float(is_normal[:500].float().mean()) < 0.7
+
+
+def test_noise_features_are_deterministic_and_checked():
+    a = t2p.noise_features(8, 4, torch.Generator().manual_seed(5))
+    b = t2p.noise_features(8, 4, torch.Generator().manual_seed(5))
+    assert torch.equal(a, b)
+    with pytest.raises(OohmgError):
+        t2p.noise_features(0, 4)
+
+
+# ---------------------------------------------------------------------------------------------- losses
+def test_tpa_loss_hand_computed():
+    pose = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
+    text = torch.tensor([[1.0, 0.0], [0.6, 0.8]])
+    # s = [[1, .6], [0, .8]] / 0.05 = [[20, 12], [0, 16]]
+    rows = (20 - math.log(math.exp(20) + math.exp(12)) + 16 - math.log(math.exp(0) + math.exp(16))) / 2
+    cols = (20 - math.log(math.exp(20) + math.exp(0)) + 16 - math.log(math.exp(12) + math.exp(16))) / 2
+    expected = -(rows + cols) / 2
+    assert float(t2p.tpa_loss(pose, text, 0.05)) == pytest.approx(expected, rel=1e-5)
+    assert float(t2p.tpa_loss(3 * pose, text, 0.05)) == pytest.approx(expected, rel=1e-5)  # normalised inside
+
+
+def test_tpa_loss_is_symmetric_and_prefers_matched_pairs():
+    g = torch.Generator().manual_seed(1)
+    a = F.normalize(torch.randn(32, 16, generator=g), dim=-1)
+    b = F.normalize(a + 0.3 * torch.randn(32, 16, generator=g), dim=-1)
+    assert float(t2p.tpa_loss(a, b)) == pytest.approx(float(t2p.tpa_loss(b, a)), rel=1e-6)
+    matched = float(t2p.tpa_loss(a, b))
+    shuffled = float(t2p.tpa_loss(a, b[torch.randperm(32, generator=g)]))
+    assert matched < 0.5 * shuffled
+    assert shuffled > 0.5 * math.log(32)  # near chance, log N, for unrelated pairs
+
+
+def test_score_loss_is_minus_the_mean_cosine():
+    a = torch.tensor([[1.0, 0.0], [0.0, 2.0]])
+    b = torch.tensor([[1.0, 1.0], [0.0, -1.0]])
+    assert float(t2p.score_loss(a, b)) == pytest.approx(-(math.sqrt(0.5) - 1) / 2, rel=1e-6)
+
+
+def test_lambda_l2_adds_the_mean_squared_latent():
+    from oohmg_lite.prior import PosePrior, PriorConfig
+    from oohmg_lite.tpa import TPA, TPAConfig
+
+    torch.manual_seed(0)
+    prior = PosePrior(PriorConfig.quick()).eval().requires_grad_(False)
+    tpa = TPA(16, TPAConfig.quick()).eval().requires_grad_(False)
+    gen = t2p.TextToPose(16, t2p.Text2PoseConfig.quick()).eval()
+    f = t2p.noise_features(8, 16, torch.Generator().manual_seed(0))
+    z = gen(f)
+    cfg0 = t2p.Text2PoseConfig.quick()
+    cfg0.lambda_l2 = 0.0
+    cfg1 = t2p.Text2PoseConfig.quick()
+    cfg1.lambda_l2 = 0.5
+    l0, logs0 = t2p.t2p_loss(gen, f, prior, tpa, cfg0)
+    l1, _ = t2p.t2p_loss(gen, f, prior, tpa, cfg1)
+    assert float(l1.detach() - l0.detach()) == pytest.approx(0.5 * float((z.detach() ** 2).mean()), rel=1e-4)
+    assert float(l0.detach()) == pytest.approx(float(logs0["align"]), rel=1e-6)
+    # gradients reach the generator through the frozen prior decoder and TPA, and only the generator
+    l1.backward()
+    assert all(p.grad is not None for p in gen.parameters())
+    assert all(p.grad is None for p in list(prior.parameters()) + list(tpa.parameters()))
+
+
+def test_config_is_checked():
+    with pytest.raises(OohmgError, match="mode"):
+        t2p.train_text2pose(quick=True, mode="words")
+    with pytest.raises(OohmgError, match="loss"):
+        t2p.train_text2pose(quick=True, loss="mse")
+    with pytest.raises(OohmgError, match="unknown text2pose config"):
+        t2p.train_text2pose("huge")
+
+
+# ---------------------------------------------------------------------------------------------- training
+@pytest.mark.parametrize("loss", ["tpa", "score"])
+def test_quick_wordless_training_loss_falls(loss):
+    _shipped("tpa/tpa_lite.pt", "prior/vposer_lite.pt")
+    model = t2p.train_text2pose(quick=True, loss=loss, progress=False, evaluate=False)
+    h = model.history
+    assert h["loss"][-1] < h["loss"][0] - (0.3 if loss == "tpa" else 0.05)
+    assert h["score"][-1] > h["score"][0] + 0.05
+    assert not any(p.requires_grad for p in model.parameters())
+
+
+# ---------------------------------------------------------------------------------------------- shipped
+def test_shipped_generator_is_deterministic_and_checks_input():
+    _shipped("text2pose/t2p_wordless_lite.pt", "tpa/tpa_lite.pt", "prior/vposer_lite.pt", "teacher/mini.pt")
+    model = t2p.load_text2pose()
+    texts = ["a person with both arms raised above the head", "sitting on a chair"]
+    a, b = model.generate(texts), model.generate(texts)
+    assert a.shape == (2, 24, 3) and torch.equal(a, b)
+    assert float(a[:, [0, 22, 23]].abs().max()) == 0.0
+    f = model.features(texts)
+    assert torch.allclose(model.generate(f), a, atol=1e-5)  # features re-normalised: last-bit differences
+    with pytest.raises(OohmgError):
+        model.generate(torch.zeros(2, model.dim + 1))
+    with pytest.raises(OohmgError):
+        model.generate([])
+
+
+def test_shipped_generator_raises_the_arms_when_asked():
+    _shipped("text2pose/t2p_wordless_lite.pt", "tpa/tpa_lite.pt", "prior/vposer_lite.pt", "teacher/mini.pt")
+    from oohmg_lite.skeleton import JOINT_INDEX as J, forward_kinematics
+
+    model = t2p.load_text2pose()
+    up, down = forward_kinematics(model.generate(["arms raised above the head",
+                                                  "standing still with arms relaxed"]))
+    for side in ("left_wrist", "right_wrist"):
+        assert float(up[J[side], 1] - up[J["head"], 1]) > 0.0      # hands above the head
+        assert float(down[J[side], 1] - down[J["head"], 1]) < 0.0  # and not when not asked
+
+
+def test_shipped_generator_concept_accuracy():
+    _shipped("text2pose/t2p_wordless_lite.pt", "tpa/tpa_lite.pt", "prior/vposer_lite.pt", "teacher/mini.pt")
+    model = t2p.load_text2pose()
+    r = t2p.evaluate_generator(model)
+    assert r["concept_acc"] >= SHIPPED_MIN_CONCEPT_ACC
+    assert r["tpa_score"] > r["tpa_score_shuffled"] + 0.05
+    assert r["concept_acc"] == pytest.approx(model.report["concept_acc"], abs=1e-6)
+
+
+def test_quick_text_mode_trains_on_the_given_texts(tmp_path):
+    _shipped("tpa/tpa_lite.pt", "prior/vposer_lite.pt", "teacher/mini.pt")
+    texts = [t for t in t2p.CONCEPT_PROMPTS.values()]
+    model = t2p.train_text2pose(quick=True, mode="random+text", texts=texts, progress=False, evaluate=False,
+                                cache_dir=tmp_path)
+    assert model.report["texts"] == len(texts) and len(list(tmp_path.glob("texts_*.pt"))) == 1
+    assert model.history["loss"][-1] < model.history["loss"][0]
+
+
+def test_shipped_generator_was_trained_against_the_shipped_tpa_and_prior():
+    """A retrained TPA or prior makes the generator stale: retrain it (``train text2pose``)."""
+    _shipped("text2pose/t2p_wordless_lite.pt", "tpa/tpa_lite.pt", "prior/vposer_lite.pt")
+    files = read_manifest()["files"]
+    entry = files["text2pose/t2p_wordless_lite.pt"]
+    assert entry["tpa_sha256"] == files["tpa/tpa_lite.pt"]["sha256"]
+    assert entry["prior_sha256"] == files["prior/vposer_lite.pt"]["sha256"]
