@@ -1,0 +1,266 @@
+"""How well the foundation model matches texts to poses: retrieval from the pose bank, measured.
+
+OOHMG never trains on text-pose pairs; everything it learns comes from the foundation model's similarity
+between a text feature and the *original pipeline* feature of a pose (supplementary Sec. 1: five renders,
+CLIP's image encoder, "the average for the features as the features of the 3D pose"). Before building on
+that similarity, notebook 01 checks what it knows. The measurements here:
+
+* ``heldout_retrieval``: text->pose and pose->text R@1 / R@5 on the poses and captions ``teacher_train``
+  held out (its own split, rebuilt from the config), the poses rendered afresh by ``original_pipeline``.
+* ``paraphrase_accuracy``: top-1 retrieval from the pose bank for hand-written texts that no caption
+  template produces (``tests/data/paraphrases.jsonl``), each judged *geometrically*: the retrieved pose's
+  joints must show the expected concept by the captioner's own rules (``captions.concepts``).
+* ``concept_accuracy``: the same check grouped per concept, for any texts (the paraphrases, or the
+  captioner's sentences about fresh single-concept poses, ``caption_texts_by_concept``).
+* ``pipeline_rate``: the original pipeline's cost, poses per second (``python -m oohmg_lite bench`` puts
+  it beside TPA's).
+
+A retrieval is an arg-max of cosine similarities: every feature is a unit vector, so ``text @ poses.T``
+is the "CLIP score" of each pair.
+"""
+from __future__ import annotations
+
+import json
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from .assets import REPO_ROOT
+from .errors import OohmgError
+
+PARAPHRASES = REPO_ROOT / "tests" / "data" / "paraphrases.jsonl"
+
+
+def _feats(x, what: str) -> torch.Tensor:
+    if not isinstance(x, torch.Tensor) or x.ndim != 2 or x.shape[0] == 0:
+        raise OohmgError(f"{what} must be a non-empty (N, D) tensor, got "
+                         f"{tuple(x.shape) if isinstance(x, torch.Tensor) else type(x).__name__}")
+    if not torch.isfinite(x).all():
+        raise OohmgError(f"{what} holds NaN or infinite values")
+    return F.normalize(x.detach().float(), dim=-1)
+
+
+# ------------------------------------------------------------------------------------------------
+# Recall on paired features, and the held-out split of the teacher's training
+# ------------------------------------------------------------------------------------------------
+
+def recall_at_k(text_feats: torch.Tensor, pose_feats: torch.Tensor, ks=(1, 5)) -> dict[str, float]:
+    """Text i's right pose is pose i: ``(N, D)`` and ``(N, D)`` -> ``{"R@k": fraction of texts whose pose
+    ranks in the top k of all N}``. Chance is ``k / N``. The ranking is ``teacher_train.recall_at``'s (a
+    tie with the right pose counts for it), so these are the numbers the training report gives."""
+    from .teacher_train import recall_at
+
+    t, p = _feats(text_feats, "text_feats"), _feats(pose_feats, "pose_feats")
+    if t.shape != p.shape:
+        raise OohmgError(f"text_feats {tuple(t.shape)} and pose_feats {tuple(p.shape)} must pair row by row")
+    ks = tuple(ks)
+    if not ks or any(isinstance(k, bool) or not isinstance(k, int) or k < 1 for k in ks):
+        raise OohmgError(f"ks must be positive integers, got {ks}")
+    return recall_at(t @ p.T, ks)
+
+
+def heldout_set(config="lite") -> tuple[torch.Tensor, list[str], np.ndarray]:
+    """The poses and captions ``teacher_train`` held out: ``(N, 24, 3)`` poses, N captions (each a string
+    no training pose was given), N source labels. Rebuilt from the config (same seeds, same split), so no
+    training cache is needed; a few seconds (the captioner runs over every training pose to know which
+    strings it saw)."""
+    from .teacher_train import TeacherConfig, build_poses, make_captions, split
+
+    if isinstance(config, str):
+        if config not in ("lite", "paper"):
+            raise OohmgError(f"unknown teacher config {config!r}: use 'lite' or 'paper'")
+        config = getattr(TeacherConfig, config)()
+    poses, labels = build_poses(config)
+    train_idx, val_idx = split(config, len(poses))
+    _, _, keep, texts = make_captions(config, poses, labels, train_idx, val_idx)
+    rows = val_idx[np.asarray(keep, dtype=int)]
+    return poses[rows], list(texts), labels[rows]
+
+
+@torch.no_grad()
+def pipeline_features(teacher, poses: torch.Tensor, batch_size: int = 64) -> torch.Tensor:
+    """``teacher.original_pipeline`` in chunks of ``batch_size`` (quietly: no progress bar) -> ``(N, D)``."""
+    return torch.cat([teacher.original_pipeline(poses[s:s + batch_size], batch_size=batch_size)
+                      for s in range(0, len(poses), batch_size)])
+
+
+def heldout_retrieval(teacher, config="lite", max_poses: int | None = None) -> dict:
+    """Held-out retrieval of the teacher's training (``teacher_train.evaluate``), reproduced from shipped
+    weights: the held-out poses are rendered by ``original_pipeline`` and matched to their held-out captions.
+
+    Returns ``{"n", "text->pose R@1", "text->pose R@5", "pose->text R@1", "pose->text R@5", "chance R@1",
+    "chance R@5", "seconds"}``. ``max_poses`` takes an even subset (faster; chance rises as N falls).
+    The shipped lite run measured R@1 0.082 / R@5 0.295 (text->pose, N=658) before its weights were
+    stored in float16.
+    """
+    t0 = time.perf_counter()
+    poses, texts, _ = heldout_set(config)
+    if max_poses is not None:
+        if max_poses < 2:
+            raise OohmgError(f"max_poses must be at least 2, got {max_poses}")
+        pick = np.linspace(0, len(poses) - 1, num=min(max_poses, len(poses))).round().astype(int)
+        poses, texts = poses[pick], [texts[i] for i in pick]
+    txt = teacher.encode_text(texts)
+    img = pipeline_features(teacher, poses)
+    n = len(texts)
+    out = {"n": n, **{f"text->pose {k}": v for k, v in recall_at_k(txt, img).items()},
+           **{f"pose->text {k}": v for k, v in recall_at_k(img, txt).items()},
+           "chance R@1": 1 / n, "chance R@5": min(1.0, 5 / n)}
+    out["seconds"] = time.perf_counter() - t0
+    return out
+
+
+# ------------------------------------------------------------------------------------------------
+# Retrieval from the pose bank, judged by the pose's geometry
+# ------------------------------------------------------------------------------------------------
+
+def _check_bank(teacher, bank) -> None:
+    if bank.features.shape[1] != teacher.dim or getattr(bank, "teacher", teacher.name) != teacher.name:
+        raise OohmgError(f"the pose bank holds features of teacher {bank.teacher!r} ({bank.features.shape[1]}-d), "
+                         f"not of {teacher.name!r} ({teacher.dim}-d): re-encode it first, "
+                         f"bank.features = teacher.original_pipeline(bank.poses); bank.teacher = teacher.name")
+
+
+@torch.no_grad()
+def retrieve(teacher, bank, texts: list[str], k: int = 3) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each text's ``k`` best bank poses: ``(M, k)`` cosine scores and ``(M, k)`` indices, best first."""
+    _check_bank(teacher, bank)
+    if isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= len(bank):
+        raise OohmgError(f"k must be an integer in 1..{len(bank)}, got {k!r}")
+    top = (teacher.encode_text(texts) @ bank.features.T).topk(k, dim=-1)
+    return top.values, top.indices
+
+
+def shown_concepts(poses: torch.Tensor) -> list[set[str]]:
+    """``(N, 24, 3)`` axis-angle -> the concepts each pose shows (``captions.concepts`` on its joints)."""
+    from .captions import concepts
+    from .skeleton import forward_kinematics
+
+    return concepts(forward_kinematics(torch.as_tensor(poses, dtype=torch.float32).reshape(-1, 24, 3)))
+
+
+def concept_hits(teacher, bank, texts: list[str], expected: list[str]) -> list[dict]:
+    """Top-1 retrieval judged by geometry: for text i, does the best bank pose show ``expected[i]``?
+
+    Returns one dict per text: ``text``, ``concept`` (expected), ``index`` (bank row), ``score`` (cosine),
+    ``shown`` (sorted concepts of the retrieved pose), ``hit`` (bool).
+    """
+    from .captions import CONCEPTS
+
+    if len(texts) != len(expected):
+        raise OohmgError(f"got {len(texts)} texts but {len(expected)} expected concepts")
+    unknown = sorted({c for c in expected if c not in CONCEPTS})
+    if unknown:
+        raise OohmgError(f"unknown concepts {unknown}; choose from captions.CONCEPTS")
+    scores, idx = retrieve(teacher, bank, texts, k=1)
+    shown = shown_concepts(bank.poses[idx[:, 0]])
+    return [{"text": t, "concept": c, "index": int(i), "score": float(s), "shown": sorted(sh), "hit": c in sh}
+            for t, c, i, s, sh in zip(texts, expected, idx[:, 0].tolist(), scores[:, 0].tolist(), shown)]
+
+
+def load_paraphrases(path=PARAPHRASES) -> list[dict]:
+    """The hand-written paraphrases: a JSON-lines file of ``{"text": ..., "concept": ...}``."""
+    p = Path(path)
+    if not p.is_file():
+        raise OohmgError(f"paraphrase file {p} does not exist")
+    rows = []
+    for n, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+            rows.append({"text": str(row["text"]), "concept": str(row["concept"])})
+        except (json.JSONDecodeError, KeyError, TypeError):
+            raise OohmgError(f"{p}:{n} is not a JSON object with 'text' and 'concept'") from None
+    if not rows:
+        raise OohmgError(f"paraphrase file {p} holds no rows")
+    return rows
+
+
+def paraphrase_accuracy(teacher, bank, path=PARAPHRASES) -> list[dict]:
+    """``concept_hits`` for every row of the paraphrase file (texts no caption template writes)."""
+    rows = load_paraphrases(path)
+    return concept_hits(teacher, bank, [r["text"] for r in rows], [r["concept"] for r in rows])
+
+
+def per_concept(hits: list[dict]) -> dict[str, dict]:
+    """Rows of ``concept_hits`` grouped by expected concept (first-seen order): ``{concept: {"hits", "n",
+    "accuracy"}}``."""
+    out: dict[str, dict] = {}
+    for h in hits:
+        d = out.setdefault(h["concept"], {"hits": 0, "n": 0})
+        d["hits"] += int(h["hit"])
+        d["n"] += 1
+    for d in out.values():
+        d["accuracy"] = d["hits"] / d["n"]
+    return out
+
+
+def concept_accuracy(teacher, bank, texts_by_concept: dict[str, list[str]]) -> dict[str, float]:
+    """Per concept, the fraction of its texts whose top-1 bank pose shows that concept."""
+    texts = [t for ts in texts_by_concept.values() for t in ts]
+    expected = [c for c, ts in texts_by_concept.items() for _ in ts]
+    if not texts:
+        raise OohmgError("texts_by_concept holds no text")
+    return {c: d["accuracy"] for c, d in per_concept(concept_hits(teacher, bank, texts, expected)).items()}
+
+
+def concept_chance(bank, concepts_wanted=None) -> dict[str, float]:
+    """The share of bank poses showing each concept: the top-1 accuracy of a retrieval that ignores the
+    text (a random bank pose)."""
+    from .captions import CONCEPTS, concept_matrix
+    from .skeleton import forward_kinematics
+
+    M = concept_matrix(forward_kinematics(bank.poses))
+    share = dict(zip(CONCEPTS, M.mean(0).tolist()))
+    return {c: share[c] for c in (concepts_wanted or CONCEPTS)}
+
+
+def caption_texts_by_concept(n_per_concept: int = 8, seed: int = 2024) -> dict[str, list[str]]:
+    """The captioner's own sentences about fresh poses: for each concept, jittered copies of its example
+    pose (no yaw, no borrowed arms, seeds unlike training's) that show that concept *alone*, each captioned
+    with one fact, so the sentence names the concept. In-distribution wording, unseen poses and seeds."""
+    from .captions import CONCEPTS, captions, concept_poses
+    from .skeleton import forward_kinematics
+
+    poses, labels = concept_poses(n_per_concept, np.random.default_rng(seed), mix_arms=0.0, yaw=False)
+    joints = forward_kinematics(poses)
+    texts = captions(joints, seed=seed, n_facts=1)
+    out: dict[str, list[str]] = {c: [] for c in CONCEPTS}
+    for lab, shown, t in zip(labels, shown_concepts(poses), texts):
+        if shown == {lab}:
+            out[lab].append(t)
+    return {c: ts for c, ts in out.items() if ts}
+
+
+# ------------------------------------------------------------------------------------------------
+# How the teacher "sees" one pose, and what seeing costs
+# ------------------------------------------------------------------------------------------------
+
+@torch.no_grad()
+def view_features(teacher, images) -> torch.Tensor:
+    """One pose's ``(V, H, W, 3)`` uint8 renders -> ``(V, D)``: each view's own unit feature (the mean of
+    these, renormalised, is ``teacher.encode_images(images[None])``)."""
+    im = torch.as_tensor(np.asarray(images)) if not isinstance(images, torch.Tensor) else images
+    if im.ndim != 4:
+        raise OohmgError(f"images must be one pose's views (V, H, W, 3), got {tuple(im.shape)}")
+    return teacher.encode_images(im[:, None])  # each view as a one-view "pose"
+
+
+def pipeline_rate(teacher, poses: torch.Tensor, repeats: int = 3) -> float:
+    """The original pipeline's throughput on ``poses`` ``(N, 24, 3)``: poses per second, the median of
+    ``repeats`` timed runs after one warm-up (as ``bench`` measures it)."""
+    if repeats < 1:
+        raise OohmgError(f"repeats must be at least 1, got {repeats}")
+    poses = torch.as_tensor(poses, dtype=torch.float32)
+    pipeline_features(teacher, poses[:1])  # warm-up: the GL context and the first allocations
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        pipeline_features(teacher, poses)
+        times.append(time.perf_counter() - t0)
+    return len(poses) / statistics.median(times)
