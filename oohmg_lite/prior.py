@@ -283,13 +283,13 @@ _CACHE: dict = {}
 
 def load_prior(path: str | Path | None = None) -> PosePrior:
     """The shipped prior (hash-checked, eval mode, frozen), or one saved by ``train_prior(out=path)``."""
-    from .train import read_weights
+    from .train import load_state, read_weights
     key = str(path or PRIOR_ASSET)
     if key not in _CACHE:
         w = read_weights(key)
         cfg = PriorConfig(**{k: v for k, v in (w["config"] or {}).items() if k in PriorConfig.__dataclass_fields__})
         model = PosePrior(cfg)
-        model.load_state_dict(w["model"])
+        load_state(model, w["model"], f"weights {key}")
         model.eval().requires_grad_(False)
         _CACHE[key] = model
     return _CACHE[key]

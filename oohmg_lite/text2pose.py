@@ -42,6 +42,7 @@ from torch import nn
 
 from .assets import REPO_ROOT, atomic_save
 from .errors import OohmgError
+from . import train
 from .nets import ResNetMLP
 from .skeleton import full_pose
 
@@ -329,7 +330,6 @@ def train_text2pose(config: Text2PoseConfig | str | None = None, mode: str | Non
 
 
 def _train(config, out, tpa, prior, texts, bank, progress, register, evaluate, cache_dir, ckpt_path):
-    from . import train
     from .tpa import _device
 
     clock = time.time()
@@ -472,10 +472,7 @@ def load_text2pose(path: str | Path | None = None, tpa=None, prior=None) -> Text
     model = TextToPose(int(dim), Text2PoseConfig(**{k: v for k, v in cfg.items()
                                                      if k in Text2PoseConfig.__dataclass_fields__}),
                        prior=prior, tpa=tpa)
-    try:
-        model.load_state_dict(w["model"])
-    except RuntimeError as e:
-        raise OohmgError(f"{key} does not fit a generator of its own config: {str(e).splitlines()[0][:200]}") from None
+    train.load_state(model, w["model"], f"weights {key}")
     model.eval().requires_grad_(False)
     model.report = w["meta"]
     if shipped_parts:

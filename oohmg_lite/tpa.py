@@ -45,6 +45,7 @@ from torch import nn
 
 from .assets import REPO_ROOT, atomic_save
 from .errors import OohmgError
+from . import train
 from .nets import ResNetMLP
 from .rotations import DEFAULT_6D, axis_angle_to_rotation_6d, matrix_to_rotation_6d
 from .skeleton import NUM_BODY_JOINTS, NUM_JOINTS, full_pose
@@ -285,7 +286,6 @@ def train_tpa(config: TPAConfig | str | None = None, quick: bool = False, out: s
     ``prior.load_prior``). out: where to save the weights (``train.save_weights``); register: record it in
     the assets manifest (default: when ``out`` is inside ``assets/``). Runs under ``torchrun``.
     """
-    from . import train
 
     if isinstance(config, str):
         if config not in ("lite", "paper"):
@@ -302,7 +302,6 @@ def train_tpa(config: TPAConfig | str | None = None, quick: bool = False, out: s
 
 
 def _train_tpa(config, out, teacher, bank, prior, progress, register, cache_dir, ckpt_path) -> TPA:
-    from . import train
 
     clock = time.time()
     if bank is None:
@@ -423,10 +422,7 @@ def load_tpa(path: str | Path | None = None, teacher=None) -> TPA:
             raise OohmgError(f"{key} has no feature size in its config: not a TPA weights file")
         model = TPA(int(dim), TPAConfig(**{k: v for k, v in cfg.items() if k in TPAConfig.__dataclass_fields__}),
                     teacher=teacher)
-        try:
-            model.load_state_dict(w["model"])
-        except RuntimeError as e:
-            raise OohmgError(f"{key} does not fit a TPA of its own config: {str(e).splitlines()[0][:200]}") from None
+        train.load_state(model, w["model"], f"weights {key}")
         model.eval().requires_grad_(False)
         model.report, model.source = w["meta"], key
         if teacher is not None:

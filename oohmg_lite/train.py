@@ -184,7 +184,8 @@ def _unwrap(model: nn.Module) -> nn.Module:
     return model.module if isinstance(model, nn.parallel.DistributedDataParallel) else model
 
 
-def _load_state(model: nn.Module, state: dict, source: str, strict: bool = True) -> None:
+def load_state(model: nn.Module, state: dict, source: str, strict: bool = True) -> None:
+    """``model.load_state_dict`` whose mismatch is an ``OohmgError`` naming ``source`` (not a tensor dump)."""
     try:
         model.load_state_dict(state, strict=strict)
     except RuntimeError as e:
@@ -255,7 +256,7 @@ def fit(model: nn.Module,
             said = ", ".join(f"{k}: checkpoint {a} vs now {b}" for k, (a, b) in diff.items())
             raise OohmgError(f"{ckpt_path} was made with other settings ({said}); use the same settings, "
                              f"another ckpt_path, or resume=False")
-        _load_state(model, ck["model"], f"checkpoint {ckpt_path}")
+        load_state(model, ck["model"], f"checkpoint {ckpt_path}")
         try:
             opt.load_state_dict(ck["optimizer"])
             sched.load_state_dict(ck["scheduler"])
@@ -366,5 +367,5 @@ def read_weights(path_or_asset: str | os.PathLike) -> dict:
 def load_weights(model: nn.Module, path_or_asset: str | os.PathLike, strict: bool = True) -> dict:
     """Load weights into ``model`` in place (onto its device); return ``{"config", "meta"}`` of the file."""
     w = read_weights(path_or_asset)
-    _load_state(_unwrap(model), w["model"], f"weights {path_or_asset}", strict=strict)
+    load_state(_unwrap(model), w["model"], f"weights {path_or_asset}", strict=strict)
     return {"config": w["config"], "meta": w["meta"]}
