@@ -154,6 +154,93 @@ def cmd_pose(a) -> None:
         _emit({"text": t, "method": a.method, **_pose_record(p)})
 
 
+# --- motion ----------------------------------------------------------------------------------------
+
+MOTION_METHODS = ("oohmg", "interpolation", "matching-window")
+MODEL_FPS = 20.0  # the shipped motion model's frame rate; other --fps values are resampled from it
+
+
+def _parse_keys(keys: list[str], frames: int) -> list[tuple[int, str]]:
+    out, seen = [], set()
+    for k in keys:
+        frame, sep, text = k.partition(":")
+        try:
+            f = int(frame)
+        except ValueError:
+            raise OohmgError(f"--key {k!r}: expected FRAME:TEXT, e.g. --key 30:'arms raised'") from None
+        if not sep or not text.strip():
+            raise OohmgError(f"--key {k!r}: the text after the colon is empty")
+        if not 0 <= f < frames:
+            raise OohmgError(f"--key {k!r}: frame {f} is outside the motion (0..{frames - 1})")
+        if f in seen:
+            raise OohmgError(f"--key {k!r}: frame {f} has two keys")
+        seen.add(f)
+        out.append((f, text.strip()))
+    from .teacher import check_texts
+    check_texts([t for _, t in out])
+    return sorted(out)
+
+
+def _motion_outputs(a, n: int) -> list[tuple[Path | None, Path | None]]:
+    """Where motion i goes: FILE itself for one motion, FILE_0, FILE_1... for several; checked up front."""
+    def paths(arg):
+        if not arg:
+            return [None] * n
+        p = _check_writable(arg)
+        return [p] if n == 1 else [p.with_name(f"{p.stem}_{i}{p.suffix}") for i in range(n)]
+    for arg, ext in ((a.bvh, ".bvh"), (a.glb, ".glb")):
+        if arg and not arg.lower().endswith(ext):
+            raise OohmgError(f"{arg}: the file name must end in {ext}")
+    return list(zip(paths(a.bvh), paths(a.glb)))
+
+
+def cmd_motion(a) -> None:
+    import torch
+    from . import data, export, skeleton, text2motion
+    if a.frames < 2:
+        raise OohmgError(f"--frames must be at least 2, got {a.frames}")
+    if not 1 <= a.fps <= 240:
+        raise OohmgError(f"--fps must be in [1, 240], got {a.fps}")
+    # Generate at the model's rate over the same duration, then resample to the asked rate.
+    model_frames = round((a.frames - 1) * MODEL_FPS / a.fps) + 1
+    if a.key:
+        if a.texts or a.file:
+            raise OohmgError("give texts (or --file) or --key, not both")
+        if a.method != "oohmg":
+            raise OohmgError("--key works with --method oohmg only")
+        keys = _parse_keys(a.key, a.frames)
+        jobs = [{"keys": [{"frame": f, "text": t} for f, t in keys]}]
+    else:
+        jobs = [{"text": t} for t in _read_texts(a)]
+    outputs = _motion_outputs(a, len(jobs))
+    torch.manual_seed(0)
+    if a.method == "oohmg":
+        if a.key:
+            scale = (model_frames - 1) / max(1, a.frames - 1)
+            model_keys = [(round(f * scale), t) for f, t in keys]
+            motions = [text2motion.keys_to_motion(model_keys, T=model_frames, initial_pose=not a.no_initial_pose,
+                                                  seed=a.seed)]
+        else:
+            motions = text2motion.text_to_motion([j["text"] for j in jobs], T=model_frames,
+                                                 initial_pose=not a.no_initial_pose, seed=a.seed)
+        pairs = [(m.pose, m.trans) for m in motions]
+    else:
+        from . import baselines
+        gen = baselines.Interpolation() if a.method == "interpolation" else baselines.MatchingNearestWindow()
+        pairs = gen.generate_motions([j["text"] for j in jobs], T=model_frames)
+    for job, (pose, trans), (bvh, glb) in zip(jobs, pairs, outputs):
+        clip = data.Clip("motion", MODEL_FPS, pose.float(), trans.float())
+        if abs(a.fps - MODEL_FPS) > 1e-9:
+            clip = data.resample(clip, a.fps)
+        pose, trans = clip.pose[:a.frames], clip.trans[:a.frames]
+        if bvh:
+            export.write_bvh(bvh, pose, trans, fps=a.fps)
+        if glb:
+            export.write_glb(glb, pose, trans, fps=a.fps)
+        _emit({**job, "method": a.method, "fps": a.fps, "joint_names": skeleton.JOINT_NAMES,
+               "joints": _round(skeleton.forward_kinematics(pose, trans))})
+
+
 # --- train -------------------------------------------------------------------------------------------
 
 # stage -> (module, training function, config class, extra keyword arguments, shipped lite weights)
@@ -231,6 +318,17 @@ def cmd_train(a) -> None:
         print(f"wrote {out}", file=sys.stderr)
 
 
+def cmd_experiment(a) -> None:
+    from .experiments import run_experiment
+    out = _check_writable(a.json) if a.json else None
+    rep = run_experiment(a.name, config=a.config, out=out)
+    rows = rep["rows"] if a.name != "all" else [r for v in rep["rows"].values() for r in v]
+    for row in rows:
+        _emit(row)
+    if out:
+        print(f"wrote {out}", file=sys.stderr)
+
+
 def cmd_bench(a) -> None:
     from . import bench
     if a.poses < 1 or a.repeats < 1:
@@ -281,6 +379,21 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--jsonl", action="store_true", help="one JSON object per text (the default output)")
     s.set_defaults(fn=cmd_pose)
 
+    s = sub.add_parser("motion", help="text to motion: pose prompts completed by the masked motion model")
+    s.add_argument("texts", nargs="*", metavar="TEXT", help="each text gives one motion (its pose in the middle)")
+    s.add_argument("--file", help="one text per line")
+    s.add_argument("--key", action="append", metavar="FRAME:TEXT", help="a key pose at a frame (repeatable): one motion")
+    s.add_argument("--frames", type=int, default=60)
+    s.add_argument("--fps", type=float, default=MODEL_FPS)
+    s.add_argument("--seed", type=int, default=None,
+                   help="sample the motion latent with this seed (default: latent 0, the paper's inference)")
+    s.add_argument("--no-initial-pose", action="store_true", help="leave out the prior's initial pose at frame 0")
+    s.add_argument("--method", choices=MOTION_METHODS, default="oohmg")
+    s.add_argument("--jsonl", action="store_true", help="one JSON object per motion (the default output)")
+    s.add_argument("--bvh", metavar="FILE", help="also write BVH (FILE_0.bvh, FILE_1.bvh... for several)")
+    s.add_argument("--glb", metavar="FILE", help="also write a glTF binary of the mannequin's animation")
+    s.set_defaults(fn=cmd_motion)
+
     s = sub.add_parser("train", help="train a stage from scratch (resumable; runs under torchrun too)",
                        description="Train one stage. --config lite runs in minutes on a laptop CPU; --config paper "
                                    "uses the paper's sizes. Launch with `torchrun --nproc_per_node=N -m oohmg_lite "
@@ -294,6 +407,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--loss", choices=["tpa", "score"], help="t2p: L_TPA (contrastive) or Score")
     s.add_argument("--lambda-l2", dest="lambda_l2", type=float, help="t2p: weight of the latent L2 penalty")
     s.set_defaults(fn=cmd_train)
+
+    s = sub.add_parser("experiment", help="the paper's tables from scratch (Table 1, Table 2's question, Text vs Random, "
+                                          "methods); one JSON row per line")
+    s.add_argument("name", choices=["lambda", "text-vs-random", "score-vs-tpa", "methods", "all"])
+    s.add_argument("--config", choices=["quick", "lite", "paper"], default="lite")
+    s.add_argument("--json", metavar="OUT", help="also write the whole report as JSON")
+    s.set_defaults(fn=cmd_experiment)
 
     s = sub.add_parser("bench", help="speed of each stage, measured side by side in one run (ratios)")
     s.add_argument("--json", action="store_true")
