@@ -449,7 +449,7 @@ def make_captions(cfg: TeacherConfig, poses, labels, train_idx, val_idx):
 
 def _sources(labels) -> dict:
     src, counts = np.unique([lab.split(":")[0] for lab in labels], return_counts=True)
-    return {k: int(v) for k, v in zip(src, counts)}
+    return {str(k): int(v) for k, v in zip(src, counts)}
 
 
 def _cfg_hash(cfg: TeacherConfig) -> str:
@@ -475,9 +475,10 @@ def _bank_subset(labels: np.ndarray, train_idx: np.ndarray, size: int, seed: int
 def _describe(cfg: TeacherConfig, report: dict) -> dict:
     return {"config": dataclasses.asdict(cfg),
             "training_data": (f"{report['data']['poses']} poses ({report['data']['sources']}): kit mocap "
-                              f"frames with mirrors, root removed; noisy copies (sigma "
+                              f"frames with mirrors, root zeroed; noisy copies (sigma 0.25-1.5 x "
                               f"{cfg.perturb_sigma} rad); uniform within joint limits; jittered concept "
-                              f"poses. Each rendered by render.Renderer({cfg.image_size}) from 5 views, with "
+                              f"poses; all facing the cameras (yaw removed; half of the pelvis-tilted ones "
+                              f"folded into the spine). Each rendered by render.Renderer({cfg.image_size}) from 5 views, with "
                               f"{cfg.captions_per_pose} automatic captions per pose (captions.captions)."),
             "val": report.get("val"), "final_loss": report["loss"]["last"],
             "timings_s": report["timings_s"]}
