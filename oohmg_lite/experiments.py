@@ -1,0 +1,452 @@
+"""The experiments behind the supplementary's tables, re-measured with the kit's teacher (supp. Sec. 1, 2.3-2.5).
+
+Each function trains what it needs from scratch on a ``steps`` budget, evaluates with the paper's metrics
+(``metrics``) and returns plain rows (``list[dict]``, numbers and strings only), so that a notebook can
+print them with :func:`markdown_table` and the CLI can write them as JSON (:func:`run_experiment`):
+
+- :func:`lambda_l2_table` -- supplementary Table 1: the latent penalty ``lambda_L2 * mean(z^2)`` against
+  the teacher ("CLIP") score, In-distrib. and TopK.
+- :func:`text_vs_random` -- the main paper's Tab. 4 rows / supplementary Sec. 2.3: wordless training
+  (Random), real texts (Text) and both (Random+Text), on texts of the kind Text trained on (*seen*) and on
+  free-form paraphrases the captioner never writes (*unseen*).
+- :func:`score_vs_tpa` -- supplementary Table 2: maximising the TPA score ("Score") against L_TPA with
+  TPA checkpoints at different training stages (Sec. 2.5: Score degrades while TPA is unconverged).
+- :func:`methods_table` -- the generator against the Matching / Optimize / VPoserOptimize baselines on
+  every text-to-pose metric, with milliseconds per pose.
+
+Sizes come from an :class:`ExperimentConfig`: ``notebook()`` (each table in well under a minute or two
+on two CPU cores: 200-step runs of a small generator), ``lite()`` (the CLI's long version) and
+``paper()`` (the supplementary's sizes; a GPU's job). Runs are memoised within the process, so a run
+that two tables share (e.g. Random + L_TPA at lambda_L2 = 0.1) trains once.
+
+The teacher score is the *rendered* original pipeline of the kit's teacher (``metrics.teacher_score``),
+never TPA's estimate: the generator was trained against TPA, so TPA would grade its own homework.
+Its numbers differ in kind from the paper's CLIP scores (see ``PAPER`` and notebook 03).
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .assets import REPO_ROOT, atomic_write
+from .errors import OohmgError
+
+EXPERIMENTS = ("lambda", "text-vs-random", "score-vs-tpa", "methods")
+PARAPHRASES = REPO_ROOT / "tests" / "data" / "paraphrases.jsonl"
+
+# The supplementary's numbers (BABEL texts, real CLIP ViT; AMASS poses), for side-by-side tables.
+PAPER = {
+    "lambda": {0.0: {"clip_score": 0.2711, "in_distrib": 0.0111, "top50": 0.7224},
+               0.05: {"clip_score": 0.2702, "in_distrib": 0.0019, "top50": 0.7039},
+               0.1: {"clip_score": 0.2694, "in_distrib": 0.0015, "top50": 0.6711},
+               0.15: {"clip_score": 0.2689, "in_distrib": 0.0012, "top50": 0.6446}},
+    "score_vs_tpa": {"iterations": ("1e4", "1e5", "1e6"),
+                     "score": (0.2491, 0.2524, 0.2620), "tpa": (0.2557, 0.2613, 0.2601)},
+}
+
+
+@dataclass
+class ExperimentConfig:
+    """Sizes of the experiments. The generator's architecture and optimiser are those of
+    ``text2pose.Text2PoseConfig`` with the fields below overriding them; each run is ``steps`` steps."""
+    steps: int = 200                # generator steps per run (CosineAnnealingLR over them)
+    batch_size: int = 256
+    hidden: int = 128
+    blocks: int = 2
+    lr: float = 3e-3
+    n_texts: int = 32               # texts per evaluation set (rendered: ~25 poses/s)
+    caption_poses: int = 1000       # text modes train on captions of this many bank poses (0: all)
+    captions_per_pose: int = 2
+    tpa_steps: tuple = (30, 300)    # score_vs_tpa: short TPA runs (bank poses only), beside the shipped TPA
+    cycle: str = "quick"            # metrics.CycleConfig preset of the methods table's Cycle loss
+    optimize_steps: int = 300       # Adam steps of Optimize / VPoserOptimize (they stop earlier if converged)
+    ks: tuple = (1, 5, 10)
+    seed: int = 0
+    threads: int = 1                # one thread: two on a busy 2-core machine were 10x slower, not faster
+
+    @classmethod
+    def notebook(cls) -> "ExperimentConfig":
+        """Each table in about a minute on two CPU cores."""
+        return cls()
+
+    @classmethod
+    def lite(cls) -> "ExperimentConfig":
+        """The CLI's long version: the lite generator (``Text2PoseConfig.lite()`` sizes), 1000 steps a run,
+        every bank pose's captions, 56 texts; about 20 minutes on one CPU core."""
+        return cls(steps=1000, hidden=256, blocks=4, lr=1e-3, n_texts=56, caption_poses=0, captions_per_pose=4,
+                   tpa_steps=(300, 3000), cycle="lite", optimize_steps=1000)
+
+    @classmethod
+    def paper(cls) -> "ExperimentConfig":
+        """The supplementary's sizes (1e6 generator steps of batch 1024, hidden 1024, 6 blocks): a GPU's job."""
+        return cls(steps=1_000_000, batch_size=1024, hidden=1024, blocks=6, lr=1e-3, n_texts=56, caption_poses=0,
+                   captions_per_pose=4, tpa_steps=(10_000, 100_000), cycle="paper", optimize_steps=1000, threads=0)
+
+    @classmethod
+    def quick(cls) -> "ExperimentConfig":
+        """Seconds: tests."""
+        return cls(steps=4, batch_size=16, hidden=32, blocks=1, n_texts=6, caption_poses=12, captions_per_pose=1,
+                   tpa_steps=(3,), cycle="tiny", optimize_steps=3)
+
+
+def _config(config) -> ExperimentConfig:
+    if config is None:
+        return ExperimentConfig.notebook()
+    if isinstance(config, str):
+        if config not in ("notebook", "lite", "paper", "quick"):
+            raise OohmgError(f"unknown experiment config {config!r}: use 'notebook', 'lite' or 'paper'")
+        return getattr(ExperimentConfig, config)()
+    if not isinstance(config, ExperimentConfig):
+        raise OohmgError(f"config must be an ExperimentConfig or a preset name, got {type(config).__name__}")
+    return config
+
+
+# ----------------------------------------------------------------------------------------------------
+# Texts
+
+def unseen_texts(n: int | None = None) -> tuple[list[str], list[str]]:
+    """Free-form paraphrases the captioner never writes (``tests/data/paraphrases.jsonl``) and the concept
+    each one names: ``(texts, concepts)``; ``n`` of the 56, evenly spaced so every concept keeps a text."""
+    if not PARAPHRASES.exists():
+        raise OohmgError(f"{PARAPHRASES} is missing: the unseen texts ship with the repository's tests/data")
+    rows = [json.loads(line) for line in PARAPHRASES.read_text().splitlines() if line.strip()]
+    if n is not None and n < len(rows):
+        rows = [rows[i] for i in np.linspace(0, len(rows) - 1, n).round().astype(int)]
+    return [r["text"] for r in rows], [r["concept"] for r in rows]
+
+
+def training_captions(config=None, bank=None) -> list[str]:
+    """The real texts of the "text" modes: automatic captions (``captions.captions``) of the first
+    ``caption_poses`` bank poses, ``captions_per_pose`` seeds each (``text2pose.caption_texts``)."""
+    from .text2pose import caption_texts
+
+    c = _config(config)
+    if bank is None:
+        from .teacher import load_bank
+        bank = load_bank()
+    poses = bank.poses if c.caption_poses <= 0 else bank.poses[:c.caption_poses]
+    return caption_texts(poses, c.captions_per_pose, c.seed)
+
+
+def seen_texts(config=None, bank=None) -> list[str]:
+    """``n_texts`` of the text modes' own training captions (seeded): texts "seen" by Text and Random+Text."""
+    c = _config(config)
+    texts = training_captions(c, bank)
+    g = torch.Generator().manual_seed(c.seed + 11)
+    return [texts[i] for i in torch.randperm(len(texts), generator=g)[:c.n_texts].tolist()]
+
+
+# ----------------------------------------------------------------------------------------------------
+# Training (memoised) and evaluation
+
+_RUNS: dict = {}
+
+
+def clear_cache() -> None:
+    """Forget the memoised runs (``train_generator``) and short TPAs (``short_tpa``)."""
+    _RUNS.clear()
+
+
+def generator_config(config=None, mode: str = "random", loss: str = "tpa", lambda_l2: float = 0.1,
+                     steps: int | None = None):
+    """The ``text2pose.Text2PoseConfig`` of one run: lite's architecture overridden by the experiment's sizes."""
+    from .text2pose import Text2PoseConfig
+
+    c = _config(config)
+    steps = c.steps if steps is None else int(steps)
+    if steps < 1:
+        raise OohmgError(f"steps must be >= 1, got {steps}")
+    return dataclasses.replace(Text2PoseConfig.lite(), hidden=c.hidden, blocks=c.blocks, epochs=1,
+                               iters_per_epoch=steps, batch_size=c.batch_size, lr=c.lr, seed=c.seed,
+                               threads=c.threads, mode=mode, loss=loss, lambda_l2=float(lambda_l2)).check()
+
+
+def train_generator(config=None, mode: str = "random", loss: str = "tpa", lambda_l2: float = 0.1,
+                    steps: int | None = None, tpa=None, texts: list[str] | None = None, progress: bool = False):
+    """Train one generator (``text2pose.train_text2pose``) or return the same run made earlier in this process.
+
+    tpa: default the shipped one; texts: the text modes' training texts (default ``training_captions``).
+    Returns the model (eval mode) with ``.report`` and ``.history``.
+    """
+    from .text2pose import train_text2pose
+    from .tpa import load_tpa
+
+    c = _config(config)
+    cfg = generator_config(c, mode, loss, lambda_l2, steps)
+    tpa = load_tpa() if tpa is None else tpa
+    if mode != "random" and texts is None:
+        texts = training_captions(c)
+    key = (json.dumps(dataclasses.asdict(cfg), sort_keys=True), id(tpa),
+           None if mode == "random" else hashlib.sha256("\n".join(texts).encode()).hexdigest())
+    if key not in _RUNS:
+        _RUNS[key] = (tpa, train_text2pose(cfg, tpa=tpa, texts=None if mode == "random" else list(texts),
+                                           progress=progress, evaluate=False))  # tpa kept: its id stays unique
+    return _RUNS[key][1]
+
+
+def evaluate_poses(poses: torch.Tensor, text_feats: torch.Tensor, teacher=None, prior=None, ks=(1, 5, 10),
+                   concepts: list[str] | None = None) -> dict:
+    """The paper's pose metrics of ``poses (N, 24, 3)`` generated for ``text_feats (N, D)``.
+
+    ``teacher_score``: mean cos(text, rendered pipeline feature of its pose) (the paper's CLIP score);
+    ``teacher_score_shuffled``: the same against the next text's pose (what a pose unrelated to its text
+    gets: the score's floor on this set); ``in_distrib_m``: the prior's reconstruction error (metres);
+    ``top{K}``: CLIP-R-precision among the N poses (chance K / N); with ``concepts`` (one per text):
+    ``concept_acc``, the fraction of poses that show their text's concept by the captioner's rules.
+    """
+    from . import metrics
+    from .captions import concepts as pose_concepts
+    from .skeleton import forward_kinematics
+
+    if teacher is None:
+        from .teacher import load_teacher
+        teacher = load_teacher()
+    if prior is None:
+        from .prior import load_prior
+        prior = load_prior()
+    s = metrics.teacher_score(None, poses, teacher, text_feats=text_feats)
+    roll = torch.roll(torch.arange(len(poses)), 1)
+    out = {"teacher_score": s.mean,
+           "teacher_score_shuffled": float((s.text_feats * s.pose_feats[roll]).sum(-1).mean()),
+           "in_distrib_m": metrics.in_distrib(poses, prior)}
+    out.update(metrics.topk_r_precision(s.text_feats, s.pose_feats, ks))
+    if concepts is not None:
+        found = pose_concepts(forward_kinematics(poses))
+        out["concept_acc"] = float(np.mean([c in f for c, f in zip(concepts, found)]))
+    return out
+
+
+def _rounded(row: dict, digits: int = 4) -> dict:
+    return {k: (round(v, digits) if isinstance(v, float) else v) for k, v in row.items()}
+
+
+def _encode(texts: list[str]) -> torch.Tensor:
+    from .tpa import load_tpa
+    return load_tpa().encode_text(list(texts)).float()
+
+
+# ----------------------------------------------------------------------------------------------------
+# The tables
+
+def lambda_l2_table(lambdas=(0.0, 0.05, 0.1, 0.15), steps: int | None = None, texts: list[str] | None = None,
+                    config=None) -> list[dict]:
+    """Supplementary Table 1: one wordless generator (Random + L_TPA) per ``lambda_L2``.
+
+    texts: the evaluation texts (default ``unseen_texts(n_texts)``). A row per lambda: ``lambda_l2``, the
+    metrics of :func:`evaluate_poses`, the final training ``l2`` (mean z^2), ``train_s``, and the
+    paper's numbers (``paper_clip_score``, ``paper_in_distrib``, ``paper_top50``) where it has them.
+    """
+    c = _config(config)
+    if not lambdas:
+        raise OohmgError("lambdas is empty")
+    if texts is None:
+        texts, _ = unseen_texts(c.n_texts)
+    tf = _encode(texts)
+    rows = []
+    for lam in lambdas:
+        if lam < 0:
+            raise OohmgError(f"lambda_l2 must be >= 0, got {lam}")
+        model = train_generator(c, "random", "tpa", lam, steps)
+        row = {"lambda_l2": float(lam), **evaluate_poses(model.generate(tf), tf, ks=c.ks),
+               "train_l2": model.report["final_l2"], "train_s": model.report["train_s"]}
+        paper = PAPER["lambda"].get(round(float(lam), 4))
+        if paper:
+            row.update({f"paper_{k}": v for k, v in paper.items()})
+        rows.append(_rounded(row))
+    return rows
+
+
+def text_vs_random(steps: int | None = None, seen: list[str] | None = None,
+                   unseen: tuple[list[str], list[str]] | list[str] | None = None, config=None,
+                   modes=("random", "text", "random+text")) -> list[dict]:
+    """Random vs Text vs Random+Text (all with L_TPA and lambda_L2 = 0.1), on seen and unseen texts.
+
+    seen: texts of the kind the text modes trained on (default ``seen_texts``: some of their own training
+    captions); unseen: free-form texts, optionally with their concepts (default ``unseen_texts(n_texts)``).
+    A row per mode: ``seen_*`` and ``unseen_*`` teacher score, its shuffled floor, Top5 (or the largest K)
+    and In-distrib., ``unseen_concept_acc`` when the concepts are known.
+    """
+    c = _config(config)
+    seen = seen_texts(c) if seen is None else list(seen)
+    if unseen is None:
+        unseen = unseen_texts(c.n_texts)
+    u_texts, u_concepts = (unseen if isinstance(unseen, tuple) else (list(unseen), None))
+    sets = {"seen": (seen, None, _encode(seen)), "unseen": (u_texts, u_concepts, _encode(u_texts))}
+    k = 5 if 5 in c.ks else max(c.ks)
+    rows = []
+    for mode in modes:
+        model = train_generator(c, mode, "tpa", 0.1, steps)
+        row = {"mode": mode}
+        for name, (_, cons, tf) in sets.items():
+            m = evaluate_poses(model.generate(tf), tf, ks=c.ks, concepts=cons)
+            row[f"{name}_teacher_score"] = m["teacher_score"]
+            row[f"{name}_shuffled"] = m["teacher_score_shuffled"]
+            row[f"{name}_top{k}"] = m[f"top{k}"]
+            row[f"{name}_in_distrib_m"] = m["in_distrib_m"]
+            if "concept_acc" in m:
+                row[f"{name}_concept_acc"] = m["concept_acc"]
+        row["train_texts"] = model.report["texts"]
+        rows.append(_rounded(row))
+    return rows
+
+
+def short_tpa(steps: int, config=None):
+    """A TPA distilled for only ``steps`` steps (``tpa.train_tpa``: lite sizes, bank poses only, so nothing
+    new is rendered), memoised; its held-out cosine to the pipeline is in ``.report["val_bank_cos"]``."""
+    from .tpa import TPAConfig, train_tpa
+
+    c = _config(config)
+    cfg = dataclasses.replace(TPAConfig.lite(), steps=int(steps), n_prior=0, n_perturbed=0, seed=c.seed,
+                              threads=c.threads)
+    key = ("tpa", json.dumps(dataclasses.asdict(cfg), sort_keys=True))
+    if key not in _RUNS:
+        _RUNS[key] = train_tpa(cfg, progress=False)
+    return _RUNS[key]
+
+
+def score_vs_tpa(steps: int | None = None, tpa_checkpoints=None, texts: list[str] | None = None,
+                 config=None) -> list[dict]:
+    """Supplementary Table 2: Text + Score against Text + L_TPA, each trained against TPAs of different stages.
+
+    tpa_checkpoints: a list of TPA step counts (:func:`short_tpa`), TPA models, weight paths, or
+    ``"shipped"`` (``tpa.load_tpa()``); default ``config.tpa_steps`` then ``"shipped"``. texts: the
+    evaluation texts (default ``unseen_texts(n_texts)``). A row per TPA: its ``tpa`` label, ``tpa_steps``,
+    ``tpa_val_cos`` (held-out cosine to the pipeline: how converged it is), the teacher score of each
+    loss (``text_score`` / ``text_l_tpa``) and its shuffled floor, and the paper's numbers for the same
+    rank of stage (1e4 / 1e5 / 1e6 iterations).
+    """
+    from .tpa import TPA, load_tpa
+
+    c = _config(config)
+    if tpa_checkpoints is None:
+        tpa_checkpoints = [*c.tpa_steps, "shipped"]
+    if texts is None:
+        texts, _ = unseen_texts(c.n_texts)
+    tf = _encode(texts)
+    captions = training_captions(c)
+    rows = []
+    for i, ck in enumerate(tpa_checkpoints):
+        if isinstance(ck, TPA):
+            tpa, label = ck, "given"
+        elif ck == "shipped":
+            tpa, label = load_tpa(), "shipped"
+        elif isinstance(ck, int) and not isinstance(ck, bool):
+            tpa, label = short_tpa(ck, c), f"{ck} steps"
+        elif isinstance(ck, (str, Path)):
+            tpa, label = load_tpa(ck), Path(ck).name
+        else:
+            raise OohmgError(f"tpa_checkpoints[{i}] must be a step count, a TPA, a path or 'shipped', got {ck!r}")
+        row = {"tpa": label, "tpa_steps": int(tpa.report.get("steps", 0)) if getattr(tpa, "report", None) else None,
+               "tpa_val_cos": (tpa.report or {}).get("val_bank_cos") if hasattr(tpa, "report") else None}
+        for loss, col in (("score", "text_score"), ("tpa", "text_l_tpa")):
+            model = train_generator(c, "text", loss, 0.1, steps, tpa=tpa, texts=captions)
+            m = evaluate_poses(model.generate(tf), tf, ks=c.ks)
+            row[col] = m["teacher_score"]
+            row[f"{col}_shuffled"] = m["teacher_score_shuffled"]
+        if i < 3 and len(tpa_checkpoints) <= 3:
+            j = i + 3 - len(tpa_checkpoints)
+            row.update(paper_iterations=PAPER["score_vs_tpa"]["iterations"][j],
+                       paper_text_score=PAPER["score_vs_tpa"]["score"][j],
+                       paper_text_l_tpa=PAPER["score_vs_tpa"]["tpa"][j])
+        rows.append(_rounded(row))
+    return rows
+
+
+def methods_table(texts: list[str] | None = None, generator=None, config=None, steps: int | None = None) -> list[dict]:
+    """The generator against the baselines on every text-to-pose metric (``metrics.pose_metrics_table``).
+
+    generator: a ``text2pose.TextToPose`` (default: the shipped wordless one when it is in the manifest,
+    else a :func:`train_generator` run). A row per method: ``method``, ``clip_score`` (the teacher score,
+    rendered), ``in_distrib``, ``cycle_loss`` (held-out, ``metrics.cycle_loss``) and its ``cycle_floor``,
+    ``top{K}``, ``ms_per_pose`` (generation alone, text encoding included, all N texts in one batch).
+    """
+    from . import metrics
+    from .baselines import Matching, Optimize, VPoserOptimize
+    from .prior import load_prior
+    from .teacher import load_bank, load_teacher
+    from .tpa import load_tpa
+
+    c = _config(config)
+    if texts is None:
+        texts, _ = unseen_texts(c.n_texts)
+    teacher, prior, tpa = load_teacher(), load_prior(), load_tpa()
+    if generator is None:
+        from .assets import read_manifest
+        from .text2pose import T2P_ASSET, load_text2pose
+        generator = (load_text2pose() if T2P_ASSET in read_manifest()["files"] and steps is None
+                     else train_generator(c, "random", "tpa", 0.1, steps))
+    cycle = {"tiny": metrics.CycleConfig(hidden=16, steps=5, batch_size=8)}.get(c.cycle) or \
+        getattr(metrics.CycleConfig, c.cycle)()
+    methods = {"Ours (Random+L_TPA)": generator.generate,
+               "Matching": Matching(teacher, load_bank()).generate,
+               "Optimize": Optimize(tpa, steps=c.optimize_steps).generate,
+               "VPoserOptimize": VPoserOptimize(tpa, prior, steps=c.optimize_steps).generate}
+    threads = torch.get_num_threads()
+    if c.threads > 0:
+        torch.set_num_threads(c.threads)
+    try:
+        table = metrics.pose_metrics_table(methods, list(texts), teacher, prior, ks=c.ks, cycle=cycle)
+    finally:
+        torch.set_num_threads(threads)
+    return [_rounded({"method": name, **row}) for name, row in table.items()]
+
+
+# ----------------------------------------------------------------------------------------------------
+# Printing and the CLI's long version
+
+def markdown_table(rows: list[dict], columns: list[str] | None = None, digits: int = 4) -> str:
+    """Rows of plain dicts -> a GitHub markdown table (columns: the union of the rows' keys, in order)."""
+    if not rows:
+        raise OohmgError("no rows to print")
+    if columns is None:
+        columns = list(dict.fromkeys(k for r in rows for k in r))
+
+    def cell(v):
+        if v is None:
+            return ""
+        if isinstance(v, float):
+            return f"{v:.{digits}f}"
+        return str(v)
+
+    lines = ["| " + " | ".join(columns) + " |", "|" + "|".join("---" for _ in columns) + "|"]
+    lines += ["| " + " | ".join(cell(r.get(k)) for k in columns) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def run_experiment(name: str, config="lite", out: str | Path | None = None, progress: bool = True) -> dict:
+    """Run one experiment (``name`` in ``EXPERIMENTS``, or ``"all"``) at a preset and return
+    ``{"experiment", "config", "preset", "rows", "seconds", "command"}`` (for "all": ``rows`` is a dict by
+    experiment); ``out``: also write it as JSON. ``python -m oohmg_lite experiment NAME --config lite --json OUT``.
+    """
+    names = EXPERIMENTS if name == "all" else (name,)
+    if any(n not in EXPERIMENTS for n in names):
+        raise OohmgError(f"unknown experiment {name!r}: use one of {EXPERIMENTS} or 'all'")
+    preset = config if isinstance(config, str) else "custom"
+    c = _config(config)
+    fns = {"lambda": lambda: lambda_l2_table(config=c), "text-vs-random": lambda: text_vs_random(config=c),
+           "score-vs-tpa": lambda: score_vs_tpa(config=c), "methods": lambda: methods_table(config=c)}
+    clock = time.time()
+    rows, seconds = {}, {}
+    for n in names:
+        t0 = time.time()
+        rows[n] = fns[n]()
+        seconds[n] = round(time.time() - t0, 1)
+        if progress:
+            print(f"{n} ({seconds[n]} s)\n{markdown_table(rows[n])}\n", flush=True)
+    result = {"experiment": name, "preset": preset, "config": dataclasses.asdict(c),
+              "rows": rows[name] if name != "all" else rows,
+              "seconds": seconds[name] if name != "all" else {**seconds, "total": round(time.time() - clock, 1)},
+              "command": f"python -m oohmg_lite experiment {name} --config {preset}"
+                         + (f" --json {out}" if out is not None else ""),
+              "torch_threads": c.threads, "torch": torch.__version__}
+    if out is not None:
+        text = json.dumps(result, indent=1) + "\n"
+        atomic_write(Path(out), lambda tmp: Path(tmp).write_text(text))
+    return result

@@ -1,0 +1,111 @@
+"""Experiments behind notebook 03's tables: row shapes, determinism, the paper's numbers, checks (tiny runs)."""
+import json
+
+import pytest
+import torch
+
+from oohmg_lite import experiments as ex
+from oohmg_lite.errors import OohmgError
+
+Q = ex.ExperimentConfig.quick()
+
+
+def test_unseen_texts_are_the_paraphrases_spread_over_concepts():
+    texts, cons = ex.unseen_texts()
+    assert len(texts) == len(cons) == 56
+    few, few_cons = ex.unseen_texts(6)
+    assert len(few) == 6 and few[0] == texts[0] and few[-1] == texts[-1]
+    assert len(set(few_cons)) == 6                        # evenly spaced: six different concepts
+
+
+def test_seen_texts_are_training_captions_and_seeded():
+    train = set(ex.training_captions(Q))
+    seen = ex.seen_texts(Q)
+    assert len(seen) == Q.n_texts and set(seen) <= train
+    assert ex.seen_texts(Q) == seen
+
+
+def test_generator_config_takes_the_experiment_sizes():
+    cfg = ex.generator_config(Q, mode="text", loss="score", lambda_l2=0.05, steps=7)
+    assert (cfg.hidden, cfg.blocks, cfg.batch_size, cfg.steps) == (Q.hidden, Q.blocks, Q.batch_size, 7)
+    assert (cfg.mode, cfg.loss, cfg.lambda_l2) == ("text", "score", 0.05)
+    with pytest.raises(OohmgError):
+        ex.generator_config(Q, mode="words")
+    with pytest.raises(OohmgError):
+        ex.generator_config(Q, steps=0)
+    with pytest.raises(OohmgError):
+        ex.lambda_l2_table(config="huge")
+
+
+def test_lambda_table_rows_are_plain_and_deterministic():
+    ex.clear_cache()
+    rows = ex.lambda_l2_table((0.0, 0.1), config=Q)
+    assert [r["lambda_l2"] for r in rows] == [0.0, 0.1]
+    for r in rows:
+        assert all(isinstance(v, (int, float, str)) for v in r.values())
+        assert -1 <= r["teacher_score"] <= 1 and r["in_distrib_m"] >= 0
+        assert {"top1", "top5", "top10"} <= set(r)
+    assert rows[1]["paper_clip_score"] == 0.2694 and rows[0]["paper_top50"] == 0.7224
+    json.dumps(rows)
+    ex.clear_cache()                                     # retrain from scratch: the same numbers
+    again = ex.lambda_l2_table((0.0, 0.1), config=Q)
+    timeless = lambda rs: [{k: v for k, v in r.items() if k != "train_s"} for r in rs]  # noqa: E731
+    assert timeless(again) == timeless(rows)
+    # the L2 penalty is felt even in 4 steps: the latent is smaller with it
+    assert rows[1]["train_l2"] < rows[0]["train_l2"]
+
+
+def test_runs_are_memoised_and_shared_between_tables():
+    ex.clear_cache()
+    a = ex.train_generator(Q, "random", "tpa", 0.1)
+    assert ex.train_generator(Q, "random", "tpa", 0.1) is a
+    assert ex.train_generator(Q, "random", "tpa", 0.15) is not a
+
+
+def test_text_vs_random_has_a_row_per_mode_and_both_sets():
+    rows = ex.text_vs_random(config=Q, modes=("random", "text"))
+    assert [r["mode"] for r in rows] == ["random", "text"]
+    assert rows[0]["train_texts"] == 0 and rows[1]["train_texts"] == len(set(ex.training_captions(Q)))
+    for r in rows:
+        for s in ("seen", "unseen"):
+            assert -1 <= r[f"{s}_teacher_score"] <= 1 and f"{s}_top5" in r
+        assert 0 <= r["unseen_concept_acc"] <= 1 and "seen_concept_acc" not in r
+
+
+def test_score_vs_tpa_rows_and_paper_alignment():
+    rows = ex.score_vs_tpa(tpa_checkpoints=[3, "shipped"], config=Q)
+    assert [r["tpa"] for r in rows] == ["3 steps", "shipped"]
+    assert rows[0]["tpa_steps"] == 3 and rows[1]["tpa_steps"] > 1000
+    # a 3-step TPA is far from the pipeline; the shipped one is close (its held-out cosine)
+    assert rows[0]["tpa_val_cos"] < rows[1]["tpa_val_cos"] - 0.2
+    assert rows[1]["paper_iterations"] == "1e6" and rows[1]["paper_text_l_tpa"] == 0.2601
+    assert all(-1 <= r[k] <= 1 for r in rows for k in ("text_score", "text_l_tpa"))
+    with pytest.raises(OohmgError):
+        ex.score_vs_tpa(tpa_checkpoints=[1.5], config=Q)
+
+
+def test_methods_table_has_every_method_and_metric():
+    rows = ex.methods_table(config=Q, steps=4)
+    assert [r["method"] for r in rows] == ["Ours (Random+L_TPA)", "Matching", "Optimize", "VPoserOptimize"]
+    for r in rows:
+        assert {"clip_score", "in_distrib", "cycle_loss", "cycle_floor", "top1", "ms_per_pose"} <= set(r)
+        assert r["ms_per_pose"] > 0
+    # Matching retrieves by the very pipeline features the score uses: it cannot be beaten at it by much
+    assert rows[1]["clip_score"] >= max(r["clip_score"] for r in rows) - 0.05
+
+
+def test_markdown_table():
+    md = ex.markdown_table([{"a": 1, "b": 0.123456}, {"a": 2, "c": "x"}], digits=2)
+    assert md.splitlines() == ["| a | b | c |", "|---|---|---|", "| 1 | 0.12 |  |", "| 2 |  | x |"]
+    with pytest.raises(OohmgError):
+        ex.markdown_table([])
+
+
+def test_run_experiment_writes_json(tmp_path):
+    out = tmp_path / "lambda.json"
+    res = ex.run_experiment("lambda", ex.ExperimentConfig.quick(), out=out, progress=False)
+    saved = json.loads(out.read_text())
+    assert saved["rows"] == res["rows"] and len(saved["rows"]) == 4
+    assert saved["command"].startswith("python -m oohmg_lite experiment lambda")
+    with pytest.raises(OohmgError):
+        ex.run_experiment("table9", "quick")
