@@ -28,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -439,7 +440,8 @@ def run_experiment(name: str, config="lite", out: str | Path | None = None, prog
         rows[n] = fns[n]()
         seconds[n] = round(time.time() - t0, 1)
         if progress:
-            print(f"{n} ({seconds[n]} s)\n{markdown_table(rows[n])}\n", flush=True)
+            # stderr: stdout is the CLI's JSON lines
+            print(f"{n} ({seconds[n]} s)\n{markdown_table(rows[n])}\n", file=sys.stderr, flush=True)
     result = {"experiment": name, "preset": preset, "config": dataclasses.asdict(c),
               "rows": rows[name] if name != "all" else rows,
               "seconds": seconds[name] if name != "all" else {**seconds, "total": round(time.time() - clock, 1)},
