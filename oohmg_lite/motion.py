@@ -44,6 +44,24 @@ plus λ_KL times the KL divergence.
 One addition of the kit: with probability ``p_zero_latent`` the generator is trained with z = 0, the
 latent it gets at inference; with λ_KL = 1e-4 the posterior means stay far from 0 and a generator that
 never saw z = 0 would meet it only at test time (``paper()`` sets it to 0, as the paper describes).
+
+**Generalising from 15 clips** (additions of the kit: (1) and (5) are part of the model, so ``paper()``
+has them too; the rest are ``lite()`` settings, ``paper()`` keeps the paper's). (1) The generator's unknown frames start from the linear interpolation
+of the known ones and it predicts the residual (``MaskedMotionModel``'s note): without it, a prompt of
+standing poses had its pelvis sink to ~0.26 m between the keys and its joints jitter at ~48 m/s^2 (real
+mocap: 11-14). (2) Augmentation: mirrors, five speeds 0.7-1.4x, random crops, noise on the key poses.
+(3) Regularisation: dropout 0.15, weight decay 0.01, a loss on frame-to-frame differences. (4) Keys
+also come dense (every 2-20 frames, ``p_dense``), so the residual shrinks where the keys are close.
+(5) The height starts from the legs: it is never given, so its input (and the base of its residual)
+is ``standing_height`` of the interpolated body -- how high the pelvis is when the lowest joint touches
+the floor, with the root tilt where known and upright where not. (6) An upright prior for body-only keys:
+a sample whose keys have a pelvis tilted more than 45 degrees always reveals its root
+(``p_root_tilted`` = 1 in ``lite()``; upright ones with ``p_root`` = 0.5), so a hidden root -- every
+text-generated pose -- means upright. Half of the 15 clips are on the floor, and the body alone does not
+say which way is up (straight legs and raised arms are a cartwheel too): with 0.5 and 0.85 the standing
+prompts still sank to a blend with the floor clips' height. The price: a lying pose given without its
+root is stood up; give its root (a ``(24, 3)`` key, ``prompts.Key.use_root``) to lie it down.
+(7) A fair held-out set: three whole clips (``val_clips``) and their mirrors, never seen in training.
 """
 from __future__ import annotations
 
@@ -58,7 +76,7 @@ from .errors import OohmgError
 from .nets import TransformerNet
 from .rotations import (axis_angle_to_matrix, matrix_to_axis_angle, matrix_to_rotation_6d,
                         rotation_6d_to_matrix)
-from .skeleton import NUM_BODY_JOINTS, NUM_JOINTS, forward_kinematics
+from .skeleton import NUM_BODY_JOINTS, NUM_JOINTS, PELVIS_HEIGHT, forward_kinematics, rest_joints
 
 MOTION_ASSET = "motion/motion_lite.pt"
 VAE_ASSET = "motion/motion_vae_lite.pt"
@@ -72,6 +90,8 @@ HEIGHT = 132
 VEL = slice(133, 135)
 YAW_VEL = 135
 NUM_FEATURES = 136
+# Pelvis height of a pose standing on y = 0 is SOLE - (lowest joint's y, pelvis at the origin).
+SOLE = PELVIS_HEIGHT + float(rest_joints()[:, 1].min() - rest_joints()[0, 1])
 
 
 # ------------------------------------------------------------------------------------------ representation
@@ -170,6 +190,42 @@ def body_error(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return (joints(a) - joints(b)).norm(dim=-1).mean(-1)
 
 
+def standing_height(feats: torch.Tensor, root_known: torch.Tensor | None = None) -> torch.Tensor:
+    """``(..., 136)`` features -> ``(...)`` the pelvis height (metres) at which the pose's lowest joint
+    touches the floor, with the root's tilt where ``root_known (...)`` bool says it is known and upright
+    elsewhere: what the legs say about the height, the generator's starting guess for it."""
+    body = rotation_6d_to_matrix(feats[..., BODY].unflatten(-1, (NUM_BODY_JOINTS, 6)))
+    eye = torch.eye(3, dtype=feats.dtype, device=feats.device).expand(feats.shape[:-1] + (3, 3))
+    root = rotation_6d_to_matrix(feats[..., ROOT])
+    if root_known is not None:
+        root = torch.where(root_known[..., None, None], root, eye)
+    else:
+        root = eye
+    R = torch.cat([root[..., None, :, :], body, eye[..., None, :, :].expand(feats.shape[:-1] + (2, 3, 3))], -3)
+    return SOLE - forward_kinematics(R)[..., 1].min(-1).values
+
+
+def interpolate_known(x: torch.Tensor, known: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each feature interpolated linearly in time between the frames where it is known, held before the
+    first and after the last: ``x (N, T, F)``, ``known (N, T, F)`` bool -> ``(interp (N, T, F), defined
+    (N, T, F) bool)``; ``defined`` is False (and ``interp`` 0) for a feature known at no frame of a sample.
+
+    What the generator starts from (see ``MaskedMotionModel.generate``). Linear interpolation of 6D
+    rotations is a rotation after ``rotation_6d_to_matrix``'s Gram-Schmidt, close to slerp for the gaps of
+    a prompt; it also commutes with the normalisation, so it can be done on normalised features."""
+    N, T, F = x.shape
+    t = torch.arange(T, device=x.device)[None, :, None].expand(N, T, F)
+    prev = torch.where(known, t, torch.full_like(t, -1)).cummax(1).values          # last key at or before t
+    nxt = torch.where(known, t, torch.full_like(t, T)).flip(1).cummin(1).values.flip(1)  # first at or after
+    defined = (prev >= 0) | (nxt < T)
+    a = torch.where(prev >= 0, prev, nxt).clamp(0, T - 1)
+    b = torch.where(nxt < T, nxt, prev).clamp(0, T - 1)
+    xa, xb = x.gather(1, a), x.gather(1, b)
+    w = ((t - a) / (b - a).clamp(min=1)).clamp(0, 1).to(x.dtype)
+    interp = torch.where(defined, xa + w * (xb - xa), torch.zeros_like(x))
+    return interp, defined
+
+
 # ------------------------------------------------------------------------------------------------- config
 @dataclass
 class MotionConfig:
@@ -191,10 +247,16 @@ class MotionConfig:
     max_keys: int = 5
     p_first: float = 0.3
     p_root: float = 0.5
+    p_root_tilted: float = 0.5  # p_root for a sample whose keys include a pelvis tilted > 45 deg from upright
+    p_dense: float = 0.0        # probability of keys every 2-20 frames instead of 1..max_keys random ones
     p_zero_latent: float = 0.0
     key_weight: float = 1.0     # loss weight of the key frames relative to the frames to fill
     speeds: tuple = (0.8, 1.0, 1.25)
     val_fraction: float = 0.25
+    val_clips: tuple = ()       # whole clips held out (with their mirrors); empty: the time split
+    weight_decay: float = 0.0
+    input_noise: float = 0.0    # std (normalised units) of the noise on the known entries the generator sees
+    lambda_vel: float = 0.0     # weight of the frame-to-frame difference loss (smoothness)
     seed: int = 0
 
     @classmethod
@@ -203,10 +265,20 @@ class MotionConfig:
 
     @classmethod
     def lite(cls, vae: bool = False) -> "MotionConfig":
-        """About 10-15 minutes on one busy CPU core (measured 14-18 min at load 8); 2.4 MB of weights."""
-        return cls(vae=vae, hidden=128, layers=2, heads=4, latent_dim=32, steps=3000, batch_size=16,
-                   lr=5e-4, p_zero_latent=0.0 if vae else 0.1, key_weight=1.0 if vae else 4.0,
-                   min_len=16 if vae else 8)
+        """About 10-15 minutes on one busy CPU core; 2.4 MB of weights.
+
+        The generator is regularised for 15 clips: five speeds (0.7-1.4x), dropout 0.15, weight decay,
+        noisy key poses (text-generated poses are never exactly on the data), a velocity loss, and three
+        whole clips held out (``val_clips``: each has a relative left in training -- dance_a, getup_facedown,
+        kick and spin -- so the held-out error measures generalisation, not a motion never seen). The VAE
+        keeps the settings it was shipped with (the time split)."""
+        if vae:
+            return cls(vae=True, hidden=128, layers=2, heads=4, latent_dim=32, steps=3000, batch_size=16,
+                       lr=5e-4, p_zero_latent=0.0, key_weight=1.0, min_len=16)
+        return cls(hidden=128, layers=2, heads=4, latent_dim=32, steps=4000, batch_size=16, lr=5e-4,
+                   dropout=0.15, weight_decay=0.01, p_zero_latent=0.1, key_weight=4.0, min_len=8,
+                   speeds=(0.7, 0.85, 1.0, 1.2, 1.4), val_clips=("dance_b", "getup_faceup", "spinkick"),
+                   input_noise=0.05, lambda_vel=1.0, p_dense=0.4, p_root_tilted=1.0)
 
     @classmethod
     def quick(cls, vae: bool = False) -> "MotionConfig":
@@ -223,7 +295,20 @@ class MaskedMotionModel(nn.Module):
       frames with two learned prefix tokens whose outputs are the mean and the log-variance.
     - ``generate(z (N, latent_dim), x, known (N, T, 136) bool, pad) -> (N, T, 136)``: a ``TransformerNet``
       over the latent (projected to one prefix token) and the masked motion.
+
+    **The masked motion, made easier to generalise from 15 clips.** A frame to fill does not get the mask
+    token alone: every feature that is known somewhere in the sample gets its linear interpolation
+    between the known frames (``interpolate_known``), and the generator predicts the *residual* to that
+    interpolation. Features known nowhere (height and velocities always, the root where no key gives it)
+    get the learned mask token and are predicted outright. Two indicator inputs per frame say whether the
+    frame is a key (body known, root known), so that the generator tells a given pose from an
+    interpolated guess. The paper's structure is unchanged -- the mask token still marks what is unknown;
+    what changes is that an unknown frame between two standing poses now *looks* standing, so the height
+    predicted for it stays up (a model that saw only mask tokens there regressed to the data's mean height,
+    half of the 15 clips being on the floor), and the output is as smooth as the interpolation it corrects.
     """
+
+    key_flags = 2  # extra generator inputs per frame: body known, root known
 
     def __init__(self, config: MotionConfig | None = None):
         super().__init__()
@@ -231,8 +316,8 @@ class MaskedMotionModel(nn.Module):
         self.encoder = TransformerNet(NUM_FEATURES, c.latent_dim, c.hidden, c.layers, c.heads, c.dropout,
                                       max_len=c.window)
         self.dist_tokens = nn.Parameter(0.02 * torch.randn(2, c.hidden))
-        self.generator = TransformerNet(NUM_FEATURES, NUM_FEATURES, c.hidden, c.layers, c.heads, c.dropout,
-                                        max_len=c.window)
+        self.generator = TransformerNet(NUM_FEATURES + self.key_flags, NUM_FEATURES, c.hidden, c.layers,
+                                        c.heads, c.dropout, max_len=c.window)
         self.latent_proj = nn.Linear(c.latent_dim, c.hidden)
         self.mask_token = nn.Parameter(torch.zeros(NUM_FEATURES))
         self.register_buffer("feat_mean", torch.zeros(NUM_FEATURES))
@@ -261,18 +346,34 @@ class MaskedMotionModel(nn.Module):
 
     def generate(self, z: torch.Tensor, x: torch.Tensor, known: torch.Tensor,
                  pad: torch.Tensor | None = None) -> torch.Tensor:
-        x_in = torch.where(known, x, self.mask_token.to(x.dtype))
-        return self.generator(x_in, prefix=self.latent_proj(z)[:, None], pad_mask=pad)[:, 1:]
+        if pad is not None:  # a padded frame is never a key, whatever the caller's mask says
+            known = known & ~pad[..., None]
+        base, defined = interpolate_known(x, known)
+        # Height is never given: start it from what the (interpolated) legs and root tilt say.
+        has_body = defined[..., BODY].all(-1)
+        raw = self.denormalise(torch.where(defined, base, torch.zeros_like(base)))
+        hint = (standing_height(raw, defined[..., ROOT].all(-1)) - self.feat_mean[HEIGHT]) / self.feat_std[HEIGHT]
+        base = base.clone()
+        base[..., HEIGHT] = torch.where(has_body, hint.to(base.dtype), base[..., HEIGHT])
+        defined = defined.clone()
+        defined[..., HEIGHT] = defined[..., HEIGHT] | has_body
+        x_in = torch.where(defined, base, self.mask_token.to(x.dtype))
+        flags = torch.stack([known[..., BODY].any(-1), known[..., ROOT].any(-1)], -1).to(x.dtype)
+        out = self.generator(torch.cat([x_in, flags], -1), prefix=self.latent_proj(z)[:, None], pad_mask=pad)
+        return base + out[:, 1:]   # base is 0 where nothing is known: predicted outright there
 
     def forward(self, x: torch.Tensor, known: torch.Tensor, pad: torch.Tensor | None = None,
-                zero_latent: torch.Tensor | None = None) -> dict:
+                zero_latent: torch.Tensor | None = None, input_noise: float = 0.0) -> dict:
         """Training pass on normalised ``x (N, T, 136)``. ``zero_latent (N,)`` bool: samples whose generator
-        gets z = 0 (the inference latent) instead of the sampled one."""
+        gets z = 0 (the inference latent) instead of the sampled one. ``input_noise``: std of Gaussian
+        noise added to the known entries the generator sees (not to the encoder's input nor the target),
+        so that key poses a little off the data (text-generated ones) still give clean motions."""
         mu, logvar = self.encode(x, pad)
         z = mu + torch.randn_like(mu) * torch.exp(0.5 * logvar)
         if zero_latent is not None:
             z = torch.where(zero_latent[:, None], torch.zeros_like(z), z)
-        return {"pred": self.generate(z, x, known, pad), "mu": mu, "logvar": logvar}
+        x_gen = x + input_noise * torch.randn_like(x) * known if input_noise > 0 else x
+        return {"pred": self.generate(z, x_gen, known, pad), "mu": mu, "logvar": logvar}
 
     # -- inference ----------------------------------------------------------------------------------------------
     @torch.no_grad()
@@ -357,10 +458,16 @@ class MotionVAE(MaskedMotionModel):
     """ACTOR-like motion VAE without conditions (supplementary Sec. 2.6): the same encoder, and a decoder
     that sees only the latent and the frames' positions (the generator with every frame masked)."""
 
+    key_flags = 0  # the decoder sees no keys: nothing to interpolate, nothing to flag
+
     def __init__(self, config: MotionConfig | None = None):
         super().__init__(config or MotionConfig.lite(vae=True))
 
-    def forward(self, x, known=None, pad=None, zero_latent=None):
+    def generate(self, z, x, known, pad=None):
+        x_in = torch.where(known, x, self.mask_token.to(x.dtype))
+        return self.generator(x_in, prefix=self.latent_proj(z)[:, None], pad_mask=pad)[:, 1:]
+
+    def forward(self, x, known=None, pad=None, zero_latent=None, input_noise=0.0):
         return super().forward(x, torch.zeros_like(x, dtype=torch.bool), pad)
 
     @torch.no_grad()
@@ -396,24 +503,44 @@ class MotionVAE(MaskedMotionModel):
 
 # ----------------------------------------------------------------------------------------------- data
 def motion_sequences(config: MotionConfig, clips=None) -> dict[str, list[torch.Tensor]]:
-    """Feature sequences for training and validation: ``{"train": [(T_i, 136)], "val": [...]}``.
+    """Feature sequences for training and validation: ``{"train": [(T_i, 136)], "val": [...], "names":
+    [...], "val_names": [...]}``.
 
     Every clip and its mirror (``data.mirror_clip``) at each speed of ``config.speeds`` (resampled with
-    ``data.resample``, then read at ``config.fps``). Each sequence is split in time: its last
-    ``val_fraction`` is held out, so validation frames are never seen in training.
+    ``data.resample``, then read at ``config.fps``). Validation:
+
+    - ``config.val_clips`` names whole clips to hold out: they and their mirrors are left out of training
+      (a mirror is the same motion: keeping it would leak), and validation gets them at speed 1 in
+      windows of up to ``window`` frames (stride half a window, the last one flush with the end).
+    - otherwise each sequence is split in time, its last ``val_fraction`` held out (segments of 7-30
+      frames, where interpolating the keys is nearly exact: a weak test of generalisation).
     """
     from . import data
     clips = data.load_clips() if clips is None else list(clips)
-    clips = clips + [data.mirror_clip(c) for c in clips]
-    out = {"train": [], "val": [], "names": []}
+    held = set(config.val_clips)
+    missing = held - {c.name for c in clips}
+    if missing:
+        raise OohmgError(f"val_clips {sorted(missing)} are not among the clips {[c.name for c in clips]}")
+    out = {"train": [], "val": [], "names": [], "val_names": []}
+    W = config.window
     for c in clips:
-        for s in config.speeds:
-            r = data.resample(c, config.fps / s)
-            f = to_features(r.pose, r.trans, config.fps)
-            cut = max(2, int(round(len(f) * (1 - config.val_fraction))))
-            out["train"].append(f[:cut])
-            out["val"].append(f[cut:])
-            out["names"].append(f"{c.name}@{s}")
+        for cc in (c, data.mirror_clip(c)):
+            if c.name in held:
+                r = data.resample(cc, config.fps)
+                f = to_features(r.pose, r.trans, config.fps)
+                starts = sorted(set(range(0, max(1, len(f) - W), W // 2)) | {max(0, len(f) - W)})
+                out["val"] += [f[a:a + W] for a in starts]
+                out["val_names"] += [f"{cc.name}[{a}:{a + W}]" for a in starts]
+                continue
+            for s in config.speeds:
+                r = data.resample(cc, config.fps / s)
+                f = to_features(r.pose, r.trans, config.fps)
+                cut = len(f) if held else max(2, int(round(len(f) * (1 - config.val_fraction))))
+                out["train"].append(f[:cut])
+                out["names"].append(f"{cc.name}@{s}")
+                if not held:
+                    out["val"].append(f[cut:])
+                    out["val_names"].append(f"{cc.name}@{s}[{cut}:]")
     return out
 
 
@@ -423,6 +550,8 @@ def make_batch_fn(seqs: list[torch.Tensor], config: MotionConfig):
     W = config.window
     lens = torch.tensor([len(s) for s in seqs])
     weights = lens.float()
+    # R[1, 1] of the heading-free root: cos of the pelvis's tilt from upright
+    upright = [rotation_6d_to_matrix(s[:, ROOT])[:, 1, 1] > math.cos(math.pi / 4) for s in seqs]
 
     def batch_fn(step: int, B: int, gen: torch.Generator) -> dict:
         x = torch.zeros(B, W, NUM_FEATURES)
@@ -438,11 +567,20 @@ def make_batch_fn(seqs: list[torch.Tensor], config: MotionConfig):
             start = int(torch.randint(0, len(s) - L + 1, (1,), generator=gen))
             x[b, :L] = s[start:start + L]
             pad[b, :L] = False
-            k = int(torch.randint(1, config.max_keys + 1, (1,), generator=gen))
-            keys = torch.randperm(L, generator=gen)[:k]
+            if torch.rand(1, generator=gen) < config.p_dense:
+                # dense keys too, so that the residual to the interpolation shrinks as the keys close in
+                g = int(torch.randint(2, 21, (1,), generator=gen))
+                keys = torch.arange(int(torch.randint(0, g, (1,), generator=gen)) % L, L, g)
+            else:
+                k = int(torch.randint(1, config.max_keys + 1, (1,), generator=gen))
+                keys = torch.randperm(L, generator=gen)[:k]
             frames[b, keys] = True
             if torch.rand(1, generator=gen) < config.p_first:
                 frames[b, 0] = True
+            # Body-only keys (every text-generated pose) should read as upright unless the body says
+            # otherwise: a tilted root is revealed more often, so a hidden one mostly means upright.
+            if not bool(upright[int(idx[b])][start:start + L][frames[b, :L]].all()):
+                root[b] = torch.rand(1, generator=gen) < config.p_root_tilted
         known = frame_mask_to_features(frames, root=False)
         known[..., ROOT] = frames[..., None] & root[:, None, None]
         zero = torch.rand(B, generator=gen) < config.p_zero_latent
@@ -453,18 +591,32 @@ def make_batch_fn(seqs: list[torch.Tensor], config: MotionConfig):
     return batch_fn
 
 
-def motion_loss(model: nn.Module, batch: dict, lambda_kl: float,
-                key_weight: float = 1.0) -> tuple[torch.Tensor, dict]:
+def motion_loss(model: nn.Module, batch: dict, lambda_kl: float, key_weight: float = 1.0,
+                lambda_vel: float = 0.0, input_noise: float = 0.0) -> tuple[torch.Tensor, dict]:
     """Weighted MSE over the real frames (normalised units; key frames count ``key_weight`` times, so
-    that the motion passes through its prompt) + ``lambda_kl`` * KL(q(z|x) || N(0, I))."""
+    that the motion passes through its prompt) + ``lambda_vel`` * MSE of the frame-to-frame differences
+    (a jittery motion can sit close to every frame and still move wrongly between them) + ``lambda_kl``
+    * KL(q(z|x) || N(0, I)). ``input_noise``: see ``MaskedMotionModel.forward``."""
     inner = model.module if isinstance(model, nn.parallel.DistributedDataParallel) else model
     x = inner.normalise(batch["x"])
-    out = model(x, batch["known"], batch["pad"], batch["zero_latent"])
-    w = (~batch["pad"]).to(x) * (1 + (key_weight - 1) * batch["known"].any(-1).to(x))
+    if input_noise > 0:
+        out = model(x, batch["known"], batch["pad"], batch["zero_latent"], input_noise=input_noise)
+    else:
+        out = model(x, batch["known"], batch["pad"], batch["zero_latent"])
+    real = (~batch["pad"]).to(x)
+    w = real * (1 + (key_weight - 1) * batch["known"].any(-1).to(x))
     rec = (((out["pred"] - x) ** 2).mean(-1) * w).sum() / w.sum()
     mu, logvar = out["mu"], out["logvar"]
     kl = (0.5 * (mu ** 2 + logvar.exp() - 1 - logvar)).sum(-1).mean()
-    return rec + lambda_kl * kl, {"rec": rec.detach(), "kl": kl.detach()}
+    logs = {"rec": rec.detach(), "kl": kl.detach()}
+    loss = rec + lambda_kl * kl
+    if lambda_vel > 0:
+        dp, dx = out["pred"].diff(dim=1), x.diff(dim=1)
+        wv = real[:, 1:] * real[:, :-1]
+        vel = (((dp - dx) ** 2).mean(-1) * wv).sum() / wv.sum().clamp(min=1)
+        loss = loss + lambda_vel * vel
+        logs["vel"] = vel.detach()
+    return loss, logs
 
 
 # ------------------------------------------------------------------------------------------ evaluation
@@ -489,17 +641,21 @@ def _interpolate_keys(target: torch.Tensor, keys: list[int]) -> torch.Tensor:
 
 @torch.no_grad()
 def evaluate_completion(model: MaskedMotionModel, seqs: list[torch.Tensor], n_keys: int = 3,
-                        min_len: int = 8) -> dict:
+                        min_len: int = 8, gap: int | None = None) -> dict:
     """Complete each sequence (cropped to ``window``) from ``n_keys`` evenly spaced key frames (first and
-    last included) with latent 0. Returns mean per-joint body position errors in metres: ``key`` at the key
-    frames, ``other`` at the rest, and ``interp_other`` for linear interpolation of the key poses."""
+    last included) -- or, with ``gap``, from a key every ``gap`` frames and the last one -- with latent 0.
+    Returns mean per-joint body position errors in metres: ``key`` at the key frames, ``other`` at the
+    rest, and ``interp_other`` for linear interpolation of the key poses."""
     key_err, other_err, interp_err = [], [], []
     for s in seqs:
         s = s[: model.config.window]
         T = len(s)
         if T < min_len:
             continue
-        keys = sorted({int(round(i * (T - 1) / (n_keys - 1))) for i in range(n_keys)})
+        if gap is not None:
+            keys = sorted(set(range(0, T, int(gap))) | {T - 1})
+        else:
+            keys = sorted({int(round(i * (T - 1) / (n_keys - 1))) for i in range(n_keys)})
         fm = torch.zeros(T, dtype=torch.bool)
         fm[keys] = True
         pred = model.complete(s, fm)
@@ -510,6 +666,21 @@ def evaluate_completion(model: MaskedMotionModel, seqs: list[torch.Tensor], n_ke
     cat = lambda xs: float(torch.cat(xs).mean()) if xs else float("nan")  # noqa: E731
     return {"key": cat(key_err), "other": cat(other_err), "interp_other": cat(interp_err),
             "sequences": len(key_err)}
+
+
+@torch.no_grad()
+def evaluate_gaps(model: MaskedMotionModel, seqs: list[torch.Tensor], gaps=(5, 10, 20, 30)) -> dict:
+    """``{"gap<g>": evaluate_completion(..., gap=g)}``: completion against interpolation as keys thin out."""
+    return {f"gap{g}": evaluate_completion(model, seqs, gap=g) for g in gaps}
+
+
+def mean_acceleration(pose: torch.Tensor, trans: torch.Tensor, fps: float = 20.0) -> float:
+    """Mean joint acceleration (m/s^2) of a motion ``pose (T, 24, 3)``, ``trans (T, 3)``: second
+    differences of the world joints. Jitter shows up here (real mocap: ~11-14 m/s^2 at 20 fps)."""
+    j = forward_kinematics(pose, trans)
+    if len(j) < 3:
+        raise OohmgError(f"mean_acceleration needs at least 3 frames, got {len(j)}")
+    return float(((j[2:] - 2 * j[1:-1] + j[:-2]) * fps * fps).norm(dim=-1).mean())
 
 
 @torch.no_grad()
@@ -535,8 +706,10 @@ def train_motion(config: MotionConfig | None = None, quick: bool = False, out: s
     model = (MotionVAE if vae else MaskedMotionModel)(config)
     model.set_normalisation(torch.cat(seqs["train"]))
     hist = train.fit(model, make_batch_fn(seqs["train"], config),
-                     lambda m, b: motion_loss(m, b, config.lambda_kl, config.key_weight),
+                     lambda m, b: motion_loss(m, b, config.lambda_kl, config.key_weight, config.lambda_vel,
+                                              config.input_noise),
                      steps=config.steps, lr=config.lr, batch_size=config.batch_size, grad_clip=1.0,
+                     weight_decay=config.weight_decay,
                      ckpt_path=ckpt_path, config=config, progress=progress, seed=config.seed,
                      log_every=max(1, min(50, config.steps // 20)),
                      desc="motion-vae" if vae else "motion")
@@ -548,11 +721,15 @@ def train_motion(config: MotionConfig | None = None, quick: bool = False, out: s
                     "val_recon_m": evaluate_vae(model, seqs["val"])}
         else:
             tr, va = evaluate_completion(model, seqs["train"]), evaluate_completion(model, seqs["val"])
-            held = {"train_3keys": tr, "val_3keys": va}
+            held = {"train_3keys": tr, "val_3keys": va, "val_gaps": evaluate_gaps(model, seqs["val"]),
+                    "metric": "mean per-joint body position error (m), latent 0; interp_other: linear "
+                              "interpolation of the keys"}
         model.held_out = held
         if out is not None:
+            split = (f"whole clips {', '.join(config.val_clips)} and their mirrors, at speed 1"
+                     if config.val_clips else f"last {config.val_fraction:.0%} of every clip")
             meta = {"steps": config.steps, "final_loss": hist["loss"][-1] if hist["loss"] else None,
-                    "held_out": held, "val_split": f"last {config.val_fraction:.0%} of every clip"}
+                    "held_out": held, "val_split": split}
             train.save_weights(model, out, config, **meta)
             if register:
                 from .assets import assets_dir, register_asset
@@ -571,10 +748,15 @@ def _load(path, cls):
     if key not in _CACHE:
         w = read_weights(key)
         cfg = dict(w["config"] or {})
-        if "speeds" in cfg:
-            cfg["speeds"] = tuple(cfg["speeds"])
+        for k in ("speeds", "val_clips"):
+            if k in cfg:
+                cfg[k] = tuple(cfg[k])
         model = cls(MotionConfig(**{k: v for k, v in cfg.items() if k in MotionConfig.__dataclass_fields__}))
-        model.load_state_dict(w["model"])
+        try:
+            model.load_state_dict(w["model"])
+        except RuntimeError as e:  # e.g. weights of the first lite model, whose generator had no key flags
+            raise OohmgError(f"{key} does not fit this version of the motion model ({str(e).splitlines()[-1].strip()}); "
+                             f"retrain it: {MADE_BY}") from None
         model.eval().requires_grad_(False)
         _CACHE[key] = model
     return _CACHE[key]

@@ -29,6 +29,34 @@ def seqs():
     return motion.motion_sequences(motion.MotionConfig.lite())
 
 
+def test_held_out_clips_are_whole_and_unseen(seqs):
+    held = motion.MotionConfig.lite().val_clips
+    assert len(held) == 3
+    trained = {n.split("@")[0] for n in seqs["names"]}
+    for c in held:  # neither the clip nor its mirror (the same motion) is trained on
+        assert c not in trained and c + "_mirror" not in trained
+        assert any(n.startswith(c + "[") for n in seqs["val_names"])
+        assert any(n.startswith(c + "_mirror[") for n in seqs["val_names"])
+    assert len(trained) == 2 * (len(data.list_clips()) - 3)
+    assert all(len(s) <= 60 for s in seqs["val"]) and sum(len(s) >= 40 for s in seqs["val"]) >= 6
+    with pytest.raises(OohmgError, match="val_clips"):
+        motion.motion_sequences(motion.MotionConfig(val_clips=("moonwalk",)))
+
+
+def test_interpolate_known():
+    x = torch.arange(2 * 6 * 3, dtype=torch.float32).reshape(2, 6, 3) ** 1.5
+    known = torch.zeros(2, 6, 3, dtype=torch.bool)
+    known[0, [1, 4], 0] = True          # feature 0 of sample 0: keys at frames 1 and 4
+    known[1, 2, 1] = True               # feature 1 of sample 1: one key
+    out, defined = motion.interpolate_known(x, known)
+    a, b = x[0, 1, 0], x[0, 4, 0]
+    assert torch.allclose(out[0, :, 0], torch.stack([a, a, a + (b - a) / 3, a + 2 * (b - a) / 3, b, b]))
+    assert torch.allclose(out[1, :, 1], x[1, 2, 1].expand(6))     # held before and after a single key
+    assert defined[0, :, 0].all() and defined[1, :, 1].all()
+    assert not defined[0, :, 1:].any() and not defined[1, :, [0, 2]].any()
+    assert (out[~defined] == 0).all()
+
+
 @pytest.mark.parametrize("name", ["walk", "cartwheel", "getup_facedown"])
 def test_feature_round_trip(name):
     c = data.load_clip(name)
@@ -108,20 +136,89 @@ def test_quick_training_loss_falls(tmp_path, one_thread):
     assert torch.allclose(again.complete(x, fm), m.complete(x, fm), atol=1e-5)
 
 
-def test_shipped_model_completes_held_out_windows_from_three_keys(seqs):
-    """Held-out frames (the last quarter of every clip), three evenly spaced keys, latent 0."""
+def test_shipped_model_completes_held_out_clips(seqs):
+    """Held-out whole clips (dance_b, getup_faceup, spinkick and mirrors, 26-60 frame windows), latent 0:
+    the model against linear interpolation of the same keys as the keys thin out."""
     model = motion.load_motion_model()
     assert not any(p.requires_grad for p in model.parameters())
     val = motion.evaluate_completion(model, seqs["val"])
-    assert val["sequences"] > 40
-    assert val["key"] < 0.07    # metres per joint at the key frames; measured 0.048
-    assert val["other"] < 0.18  # between and around them; measured 0.133
+    assert val["sequences"] == 8
+    assert val["key"] < VAL_KEY_MAX                  # metres per joint at the 3 key frames
+    assert val["other"] < VAL_3KEYS_MAX              # between them (interpolation: 0.150)
     assert abs(model_meta()["held_out"]["val_3keys"]["key"] - val["key"]) < 1e-4  # shipped numbers are real
-    # On training windows (up to 60 frames) the model beats linear interpolation of the keys (measured
-    # 0.092 vs 0.122 m). On the short held-out segments (7-30 frames) it does not (0.133 vs 0.031 m): 15
-    # clips are too few to generalise, and keys a few frames apart make interpolation nearly exact.
-    tr = motion.evaluate_completion(model, seqs["train"])
-    assert tr["key"] < val["key"] and tr["other"] < tr["interp_other"]
+    for g, limit in GAP_MAX.items():
+        ev = motion.evaluate_completion(model, seqs["val"], gap=g)
+        assert ev["other"] < limit, (g, ev)
+        assert ev["other"] < GAP_VS_INTERP[g] * ev["interp_other"], (g, ev)
+
+
+def test_no_pelvis_dip_on_standing_prompts():
+    """The initial pose at frame 0 and standing poses later (no height is ever given): the pelvis stays
+    near standing height between the keys. The first model let it sink to ~0.26 m (of ~0.97 m)."""
+    from oohmg_lite.captions import example_pose
+    from oohmg_lite.prior import load_prior
+    model = motion.load_motion_model()
+    init = load_prior().initial_pose()
+    prompts = [{0: init, 30: example_pose(c)} for c in ("arms up", "left punch", "right front kick", "star")]
+    prompts.append({0: init, 20: example_pose("hands on hips"), 40: example_pose("arms out")})
+    prompts.append({0: init, 15: example_pose("arms crossed"), 30: example_pose("arms up"),
+                    45: example_pose("left arm up")})
+    for d in prompts:
+        pose, trans = model.complete_poses({t: p[1:22] for t, p in d.items()}, 60)
+        h = trans[:, 1]
+        assert float(h.min()) > MIN_PELVIS_M, (sorted(d), h.min())
+        assert float(h.max() - h.min()) < MAX_PELVIS_RANGE_M, (sorted(d), h)
+        # and no jitter: real mocap moves its joints at 11-14 m/s^2 mean acceleration (20 fps)
+        assert motion.mean_acceleration(pose, trans) < MAX_ACCEL
+
+
+def test_squat_prompt_lowers_the_pelvis():
+    """... but the keys can still say otherwise: a squat in the middle brings the pelvis down there."""
+    from oohmg_lite.captions import example_pose
+    from oohmg_lite.prior import load_prior
+    model = motion.load_motion_model()
+    pose, trans = model.complete_poses({0: load_prior().initial_pose()[1:22],
+                                        30: example_pose("squat")[1:22]}, 60)
+    assert float(trans[30, 1]) < float(trans[0, 1]) - SQUAT_DROP_M
+
+
+def test_standing_height_reads_the_legs():
+    """The generator's first guess of the pelvis height: exact for the rest pose, close on real motions
+    (standing, on the floor and in between) when the root tilt is known, upright when it is not."""
+    rest = torch.zeros(1, motion.NUM_FEATURES)
+    rest[0] = motion.to_features(torch.zeros(1, 24, 3), torch.zeros(1, 3))[0]
+    from oohmg_lite.skeleton import PELVIS_HEIGHT
+    assert float(motion.standing_height(rest)[0]) == pytest.approx(PELVIS_HEIGHT, abs=1e-5)
+    for name, tol in (("walk", 0.05), ("getup_faceup", 0.08), ("roll", 0.11)):
+        c = data.resample(data.load_clip(name), 20)
+        f = motion.to_features(c.pose, c.trans)
+        h = motion.standing_height(f, torch.ones(len(f), dtype=torch.bool))
+        assert float((h - f[:, motion.HEIGHT]).abs().mean()) < tol, name
+    lying = motion.to_features(data.load_clip("getup_faceup").pose[:1], torch.zeros(1, 3))
+    assert float(motion.standing_height(lying, torch.tensor([True]))) < 0.3
+    assert float(motion.standing_height(lying)) > 0.6   # root unknown: read as upright
+
+
+def test_mean_acceleration():
+    pose = torch.zeros(5, 24, 3)
+    trans = torch.zeros(5, 3)
+    trans[:, 1] = 0.5 * 9.81 * (torch.arange(5) / 20.0) ** 2    # free fall: 9.81 m/s^2 at every joint
+    assert motion.mean_acceleration(pose, trans) == pytest.approx(9.81, rel=1e-3)
+    with pytest.raises(OohmgError, match="3 frames"):
+        motion.mean_acceleration(pose[:2], trans[:2])
+
+
+# Measured with the shipped model (see the report); thresholds leave room for a retrain of equal quality.
+VAL_KEY_MAX = 0.05                                          # measured 0.037
+VAL_3KEYS_MAX = 0.20                                        # measured 0.174 (interpolation 0.150)
+GAP_MAX = {5: 0.11, 10: 0.15, 20: 0.19, 30: 0.21}           # measured 0.089, 0.125, 0.167, 0.179
+# Not yet better than interpolating on unseen clips (interpolation: 0.034, 0.066, 0.117, 0.151 m): the
+# ratio is what a better model should bring down (measured 2.6, 1.9, 1.4, 1.2).
+GAP_VS_INTERP = {5: 3.2, 10: 2.3, 20: 1.7, 30: 1.4}
+MIN_PELVIS_M = 0.6                                          # standing height ~0.97 m
+MAX_PELVIS_RANGE_M = 0.25
+MAX_ACCEL = 12.0                                            # measured ~7.5 (first model: 48)
+SQUAT_DROP_M = 0.15                                         # measured 0.30
 
 
 def model_meta():
@@ -143,9 +240,10 @@ def test_complete_poses_keeps_the_key_poses(seqs):
     assert float(trans[:, 1].min()) > 0.5  # a standing kick keeps the pelvis up
 
 
-def test_shipped_vae_in_distrib_metric(seqs):
+def test_shipped_vae_in_distrib_metric():
     """Held-out real motions reconstruct better than the same motions with noisy body poses."""
     vae = motion.load_motion_vae()
+    seqs = motion.motion_sequences(vae.config)  # the VAE's own split: the last quarter of every clip
     assert not any(p.requires_grad for p in vae.parameters())
     real = [s for s in seqs["val"] if len(s) >= 16]
     g = torch.Generator().manual_seed(0)
