@@ -201,8 +201,15 @@ def cmd_motion(a) -> None:
         raise OohmgError(f"--frames must be at least 2, got {a.frames}")
     if not 1 <= a.fps <= 240:
         raise OohmgError(f"--fps must be in [1, 240], got {a.fps}")
-    # Generate at the model's rate over the same duration, then resample to the asked rate.
-    model_frames = round((a.frames - 1) * MODEL_FPS / a.fps) + 1
+    # Generate at the model's rate over (at least) the same duration, then resample to the asked rate.
+    import math
+    model_frames = math.ceil((a.frames - 1) * MODEL_FPS / a.fps - 1e-9) + 1
+    if a.method == "oohmg":
+        from .motion import load_motion_model
+        window = load_motion_model().config.window
+        if model_frames > window:
+            raise OohmgError(f"--frames {a.frames} at {a.fps:g} fps lasts {(a.frames - 1) / a.fps:.2f} s; the motion "
+                             f"model makes at most {(window - 1) / MODEL_FPS:.2f} s ({window} frames at {MODEL_FPS:g} fps)")
     if a.key:
         if a.texts or a.file:
             raise OohmgError("give texts (or --file) or --key, not both")
@@ -229,10 +236,10 @@ def cmd_motion(a) -> None:
         gen = baselines.Interpolation() if a.method == "interpolation" else baselines.MatchingNearestWindow()
         pairs = gen.generate_motions([j["text"] for j in jobs], T=model_frames)
     for job, (pose, trans), (bvh, glb) in zip(jobs, pairs, outputs):
-        clip = data.Clip("motion", MODEL_FPS, pose.float(), trans.float())
         if abs(a.fps - MODEL_FPS) > 1e-9:
-            clip = data.resample(clip, a.fps)
-        pose, trans = clip.pose[:a.frames], clip.trans[:a.frames]
+            pose, trans = data.interpolate_frames(pose.float(), trans.float(), torch.arange(len(pose)) / MODEL_FPS,
+                                                  torch.arange(a.frames) / a.fps)
+        pose, trans = pose[:a.frames].float(), trans[:a.frames].float()
         if bvh:
             export.write_bvh(bvh, pose, trans, fps=a.fps)
         if glb:

@@ -5,6 +5,7 @@ import sys
 
 import numpy as np
 import pytest
+import torch
 from PIL import Image
 
 from oohmg_lite import skeleton
@@ -70,3 +71,68 @@ def test_bad_input_one_line_no_file(tmp_path, args, needles):
     out = run(*args)
     assert_clean_error(out, *needles)
     assert list(tmp_path.iterdir()) == []
+
+
+# --- texts in: retrieve, pose, motion ------------------------------------------------------------------
+
+def _lines(out):
+    assert out.returncode == 0, out.stderr
+    return [json.loads(line) for line in out.stdout.strip().splitlines()]
+
+
+def test_retrieve_contract_and_order(tmp_path):
+    texts = ["both arms raised high above the head", "a deep squat, knees fully bent"]
+    f = tmp_path / "texts.txt"
+    f.write_text("\n".join(texts) + "\n\n")
+    for out in (run("retrieve", *texts, "--jsonl"), run("retrieve", "--file", str(f), "--jsonl")):
+        objs = _lines(out)
+        assert [o["text"] for o in objs] == texts
+        for o in objs:
+            assert set(o) == {"text", "score", "joint_names", "joints"} and -1 <= o["score"] <= 1
+            j = np.array(o["joints"])
+            assert j.shape == (24, 3) and np.allclose(j[0], 0)       # body frame: pelvis at the origin
+        arms_up, squat = (np.array(o["joints"]) for o in objs)
+        head, wrists = skeleton.JOINT_INDEX["head"], [skeleton.JOINT_INDEX[n] for n in ("left_wrist", "right_wrist")]
+        assert (arms_up[wrists, 1] > arms_up[head, 1]).all()          # the retrieved pose has its hands up
+        assert squat[head, 1] - squat[:, 1].min() < arms_up[head, 1] - arms_up[:, 1].min() - 0.2   # and is lower
+
+
+def test_pose_contract_default_wordless():
+    objs = _lines(run("pose", "arms raised above the head", "--jsonl"))
+    o = objs[0]
+    assert set(o) == {"text", "method", "joint_names", "axis_angle", "joints"} and o["method"] == "wordless"
+    aa, j = np.array(o["axis_angle"]), np.array(o["joints"])
+    assert aa.shape == (24, 3) and j.shape == (24, 3) and np.allclose(j[0], 0)
+    fk = skeleton.forward_kinematics(torch.tensor(aa, dtype=torch.float32)).numpy()
+    assert np.allclose(fk, j, atol=2e-4)                               # joints are the FK of the axis-angle
+    again = _lines(run("pose", "arms raised above the head", "--jsonl"))[0]
+    assert again["axis_angle"] == o["axis_angle"]                      # deterministic
+
+
+def test_motion_contract_keys_and_export(tmp_path):
+    bvh = tmp_path / "m.bvh"
+    out = run("motion", "--key", "0:standing still", "--key", "40:both arms raised", "--frames", "45", "--fps", "30",
+              "--bvh", str(bvh), "--jsonl")
+    (o,) = _lines(out)
+    assert set(o) == {"keys", "method", "fps", "joint_names", "joints"} and o["fps"] == 30
+    assert [k["frame"] for k in o["keys"]] == [0, 40]
+    j = np.array(o["joints"])
+    assert j.shape == (45, 24, 3)
+    from oohmg_lite import export
+    names, parents, offsets, fps, pose, trans = export.read_bvh(bvh)
+    assert abs(fps - 30) < 1e-6 and pose.shape[0] == 45
+
+
+@pytest.mark.parametrize("args,needles", [
+    (("pose", ""), ["empty"]),
+    (("pose", "x" * 1001), ["1001 characters"]),
+    (("pose", "--file", "/nonexistent/texts.txt"), ["cannot read"]),
+    (("pose", "kick", "--method", "telepathy"), ["invalid choice"]),
+    (("retrieve",), ["at least one TEXT"]),
+    (("motion", "--key", "60:arms up", "--frames", "60"), ["outside the motion"]),
+    (("motion", "--key", "nope"), ["FRAME:TEXT"]),
+    (("motion", "kick", "--frames", "500"), ["at most"]),
+    (("motion", "kick", "--bvh", "/nonexistent-dir/x.bvh"), ["cannot write"]),
+])
+def test_text_commands_bad_input(args, needles):
+    assert_clean_error(run(*args), *needles)
