@@ -15,13 +15,6 @@ def _heading(pose0):
     return math.atan2(float(f[0]), float(f[2]))
 
 
-@pytest.fixture
-def one_thread():
-    """Training steps are tiny: a second intra-op thread only adds contention on a shared machine."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 @pytest.fixture(scope="module")

@@ -10,13 +10,6 @@ from oohmg_lite.rotations import axis_angle_to_matrix, rotation_6d_to_matrix
 from oohmg_lite.skeleton import JOINT_INDEX, forward_kinematics
 
 
-@pytest.fixture
-def one_thread():
-    """Training steps are tiny: a second intra-op thread only adds contention on a shared machine."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 @pytest.fixture(scope="module")
