@@ -57,7 +57,8 @@ VIEWS = tuple(_VIEWS) + ("3d",)
 # ----------------------------------------------------------------------------------------------------
 # input checks and geometry helpers
 
-def _to_numpy(x, name: str) -> np.ndarray:
+def to_numpy(x, name: str) -> np.ndarray:
+    """float64 numpy from a tensor, array or nested list, else an ``OohmgError`` naming ``name``."""
     if isinstance(x, torch.Tensor):
         x = x.detach().cpu().numpy()
     try:
@@ -71,8 +72,8 @@ def as_joints(joints, name: str = "joints", batched: bool | None = None) -> np.n
     """Check and convert joints to float64 numpy: ``(24, 3)`` (``batched=False``), ``(N, 24, 3)``
     (``batched=True``) or either (``None``). Raises ``OohmgError`` for a wrong shape or NaN."""
     if isinstance(joints, (list, tuple)) and len(joints) and not np.isscalar(joints[0]):
-        joints = np.stack([_to_numpy(j, name) for j in joints])
-    a = _to_numpy(joints, name)
+        joints = np.stack([to_numpy(j, name) for j in joints])
+    a = to_numpy(joints, name)
     ok = {False: a.ndim == 2, True: a.ndim == 3, None: a.ndim in (2, 3)}[batched]
     if not ok or a.shape[-2:] != (NUM_JOINTS, 3) or (a.ndim == 3 and a.shape[0] == 0):
         want = {False: "(24, 3)", True: "(N, 24, 3)", None: "(24, 3) or (N, 24, 3)"}[batched]
@@ -190,7 +191,7 @@ def _pose_to_world(pose, trans, body=None, need_vertices=False):
     p = torch.as_tensor(pose_np, dtype=torch.float32)
     t = None
     if trans is not None:
-        t_np = _to_numpy(trans, "trans")
+        t_np = to_numpy(trans, "trans")
         if t_np.shape != (len(p), 3) or not np.isfinite(t_np).all():
             raise OohmgError(f"trans must be a finite ({len(p)}, 3) array, got {tuple(t_np.shape)}")
         t = torch.as_tensor(t_np, dtype=torch.float32)
@@ -481,7 +482,7 @@ def heatmap(matrix, row_labels=None, col_labels=None, title: str | None = None, 
             cbar_label: str | None = None) -> Figure:
     """A labelled ``(R, C)`` matrix (similarities, confusion, metric tables) with a colour bar; the
     values are written in the cells when the matrix is small (``annotate=None``: up to 12 x 12)."""
-    m = _to_numpy(matrix, "matrix")
+    m = to_numpy(matrix, "matrix")
     if m.ndim != 2 or 0 in m.shape:
         raise OohmgError(f"matrix must be 2D and non-empty, got shape {tuple(m.shape)}")
     R, C = m.shape

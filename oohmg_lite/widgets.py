@@ -34,12 +34,7 @@ _BONE_RGB = {s: np.array([int(c[i:i + 2], 16) / 255 for i in (1, 3, 5)], dtype=n
 
 def _as_array(x, name: str, shape: tuple) -> np.ndarray:
     """float32 numpy of exactly ``shape`` (``-1`` = any length >= 1), finite, else ``OohmgError``."""
-    if isinstance(x, torch.Tensor):
-        x = x.detach().cpu().numpy()
-    try:
-        a = np.asarray(x, dtype=np.float32)
-    except (TypeError, ValueError):
-        raise OohmgError(f"{name} must be an array of numbers, got {type(x).__name__}") from None
+    a = viz.to_numpy(x, name).astype(np.float32)
     if a.ndim != len(shape) or any(s != -1 and s != d for s, d in zip(shape, a.shape)) or a.size == 0:
         want = "(" + ", ".join("T" if s == -1 else str(s) for s in shape) + ")"
         raise OohmgError(f"{name} must have shape {want}, got {tuple(a.shape)}")
