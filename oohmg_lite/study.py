@@ -545,3 +545,255 @@ def _ordinal(r: int) -> str:
 
 def _html(s: str) -> str:
     return s.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+
+
+# ------------------------------------------------------------------------------------ the kit's study
+# The paper's study compared three pose methods and four motion methods (Sec. 2.7). The kit's stand-ins,
+# each a method the kit implements (AvatarCLIP and MotionCLIP are not reimplemented, see ``baselines``):
+POSE_METHODS = ("oohmg", "matching", "vposer_optimize")
+MOTION_METHODS = ("oohmg", "oohmg_no_initial_pose", "interpolation", "matching_window")
+METHOD_LABELS = {
+    "oohmg": "OOHMG (wordless text-to-pose generator; for motions: pose prompt + initial pose -> motion model)",
+    "matching": "Matching (best bank pose by the teacher's score)",
+    "vposer_optimize": "VPoserOptimize (prior latent optimised against TPA, per text)",
+    "oohmg_no_initial_pose": "OOHMG without the initial pose (the text's pose alone in the prompt; Table 3)",
+    "interpolation": "Interpolation (slerp through the text's Top5 bank poses)",
+    "matching_window": "MatchingNearestWindow (the mocap window around the matched pose)",
+}
+
+# Free-form texts, none a caption template's wording: the first half says what a body *is doing* at a
+# moment (good pose questions), the second what it *does* (good motion questions). build_study shuffles
+# them with its seed; with the defaults the 25 pose and 25 motion questions get different texts.
+STUDY_TEXTS = (
+    "reaching for the sky", "a student raising her left hand to ask a question",
+    "raising the right hand to take an oath", "imitating an airplane with wings spread wide",
+    "sleepwalking like a zombie with arms stretched in front", "standing akimbo, looking impatient",
+    "fingers laced on top of the head", "a bouncer with his arms folded", "crouching all the way down",
+    "down on one knee to propose", "a fencer's long step forward with the front knee bent",
+    "balancing like a flamingo on the left foot", "a flamingo stance on the right leg",
+    "bending forward at the waist to pick something up", "touching the toes with straight legs",
+    "leaning back to look at the ceiling", "leaning to the left side", "leaning to the right side",
+    "sitting on an invisible chair", "a star shape with arms and legs spread", "a boxer's left jab",
+    "throwing a right punch", "standing still with arms relaxed", "someone celebrating with both fists up",
+    "a goalkeeper spreading out to block a shot",
+    "a person doing jumping jacks", "someone walking forward", "a footballer kicking a ball with the right foot",
+    "kicking forward with the left leg", "doing a squat and standing up again", "kneeling down slowly",
+    "stepping into a lunge", "waving with the right hand", "raising both arms and lowering them",
+    "a boxer throwing punches", "bending down to touch the toes", "stretching the arms out to the sides",
+    "sitting down on a chair", "a dancer leaning to one side", "someone stretching after waking up",
+    "marching on the spot", "reaching forward to grab something", "putting the hands on the hips",
+    "crossing the arms", "balancing on one leg", "a person bowing", "doing a side stretch to the left",
+    "a child hopping on one foot", "picking something up from the floor", "throwing a ball overhand",
+)
+
+
+def default_pose_methods(names: Sequence[str] = POSE_METHODS, optimize_steps: int = 300) -> dict:
+    """``{name: generate(texts) -> (N, 24, 3)}`` for the pose methods named (see ``METHOD_LABELS``),
+    built from the shipped assets (text-to-pose generator, TPA, prior, bank, teacher)."""
+    from . import baselines
+    from .prior import load_prior
+    from .teacher import load_bank, load_teacher
+    from .text2pose import load_text2pose
+    from .tpa import load_tpa
+
+    makers = {
+        "oohmg": lambda: load_text2pose().generate,
+        "matching": lambda: baselines.Matching(load_teacher("mini"), load_bank()).generate,
+        "optimize": lambda: baselines.Optimize(load_tpa(), steps=optimize_steps).generate,
+        "vposer_optimize": lambda: baselines.VPoserOptimize(load_tpa(), load_prior(), steps=optimize_steps).generate,
+    }
+    unknown = [n for n in names if n not in makers]
+    if unknown:
+        raise OohmgError(f"unknown pose method(s) {unknown}: use some of {sorted(makers)}")
+    return {n: makers[n]() for n in names}
+
+
+def default_motion_methods(names: Sequence[str] = MOTION_METHODS) -> dict:
+    """``{name: generate(texts, T) -> [Motion]}`` for the motion methods named (see ``METHOD_LABELS``).
+    Every result is a ``text2motion.Motion`` (``pose (T, 24, 3)``, ``trans (T, 3)``, 20 fps)."""
+    from . import baselines, text2motion
+    from .teacher import load_bank, load_teacher
+
+    fps = 20.0
+    matching = None
+
+    def _matching():
+        nonlocal matching
+        if matching is None:
+            matching = baselines.Matching(load_teacher("mini"), load_bank())
+        return matching
+
+    def wrap(gen):
+        return lambda texts, T: [text2motion.Motion(p, t, fps) for p, t in gen(list(texts), T)]
+
+    makers = {
+        "oohmg": lambda: lambda texts, T: text2motion.text_to_motion(list(texts), T, initial_pose=True),
+        "oohmg_no_initial_pose": lambda: lambda texts, T: text2motion.text_to_motion(list(texts), T, initial_pose=False),
+        "interpolation": lambda: wrap(baselines.Interpolation(_matching()).generate_motions),
+        "matching_window": lambda: wrap(baselines.MatchingNearestWindow(_matching(), fps=fps).generate_motions),
+    }
+    unknown = [n for n in names if n not in makers]
+    if unknown:
+        raise OohmgError(f"unknown motion method(s) {unknown}: use some of {sorted(makers)}")
+    return {n: makers[n]() for n in names}
+
+
+def study_texts(texts: Sequence[str] | None = None, n_pose: int = 25, n_motion: int = 25,
+                seed: int = 0) -> tuple[list[str], list[str]]:
+    """The texts of the pose and of the motion questions: ``texts`` (default ``STUDY_TEXTS``) shuffled
+    with ``seed``; the first ``n_pose`` for poses, the last ``n_motion`` for motions (disjoint when there
+    are at least ``n_pose + n_motion`` texts). Without a seed-dependent shuffle the same text would always
+    be a pose question."""
+    texts = list(STUDY_TEXTS if texts is None else texts)
+    for n, what in ((n_pose, "n_pose"), (n_motion, "n_motion")):
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise OohmgError(f"{what} must be a non-negative integer, got {n!r}")
+    if n_pose + n_motion == 0:
+        raise OohmgError("the study needs at least one question (n_pose + n_motion > 0)")
+    if any(not isinstance(t, str) or not t.strip() for t in texts):
+        raise OohmgError("study texts must be non-empty strings")
+    if len(set(texts)) != len(texts):
+        raise OohmgError("study texts must be distinct (a repeated text would be two identical questions)")
+    if len(texts) < max(n_pose, n_motion):
+        raise OohmgError(f"{len(texts)} texts are too few for {max(n_pose, n_motion)} questions of one kind")
+    random.Random(seed).shuffle(texts)
+    return texts[:n_pose], (texts[len(texts) - n_motion:] if n_motion else [])
+
+
+def build_study(texts: Sequence[str] | None = None, seed: int = 0, n_pose: int = 25, n_motion: int = 25,
+                T: int = 60, pose_methods: dict | None = None, motion_methods: dict | None = None) -> list[StudyQuestion]:
+    """The paper's questionnaire (Sec. 2.7): ``n_pose`` pose questions (ids ``pose-00``...) and then
+    ``n_motion`` motion questions (``motion-00``...), each a text with one result per method.
+
+    texts / seed: see :func:`study_texts`. pose_methods: ``{name: generate(texts) -> (N, 24, 3)}``
+    (default :func:`default_pose_methods`: OOHMG, Matching, VPoserOptimize); motion_methods:
+    ``{name: generate(texts, T) -> [motion]}`` (default :func:`default_motion_methods`: OOHMG, OOHMG
+    without the initial pose, Interpolation, MatchingNearestWindow), T frames (60 = 3 s at 20 fps).
+
+    Every default method is deterministic (the motion model's latent is 0), so building the study again
+    gives the same questions under the same ids: a participant's saved answers still refer to them. The
+    presentation order is not chosen here but per participant (:func:`presentation_order`).
+    """
+    pose_texts, motion_texts = study_texts(texts, n_pose, n_motion, seed)
+    questions: list[StudyQuestion] = []
+    if pose_texts:
+        pm = default_pose_methods() if pose_methods is None else dict(pose_methods)
+        if len(pm) < 2:
+            raise OohmgError(f"the pose questions need at least 2 methods, got {sorted(pm)}")
+        questions += make_questions(pose_texts, {m: g(list(pose_texts)) for m, g in pm.items()}, "pose")
+    if motion_texts:
+        mm = default_motion_methods() if motion_methods is None else dict(motion_methods)
+        if len(mm) < 2:
+            raise OohmgError(f"the motion questions need at least 2 methods, got {sorted(mm)}")
+        results = {m: [_as_motion(x) for x in g(list(motion_texts), T)] for m, g in mm.items()}
+        questions += make_questions(motion_texts, results, "motion")
+    return questions
+
+
+def _as_motion(x):
+    """A ``(pose, trans)`` pair (the baselines' and metrics' interface) -> a ``text2motion.Motion``."""
+    if isinstance(x, (tuple, list)) and len(x) == 2:
+        from .text2motion import Motion
+        return Motion(torch.as_tensor(x[0], dtype=torch.float32), torch.as_tensor(x[1], dtype=torch.float32), 20.0)
+    return x
+
+
+def answers_path(folder, participant: str) -> Path:
+    """``folder / "<participant>.jsonl"``, the participant's answer file, with every character other than
+    letters, digits, ``-``, ``_`` and ``.`` replaced by ``_`` (a name is not trusted as a path)."""
+    import re
+
+    if not isinstance(participant, str) or not participant.strip():
+        raise OohmgError("participant must be a non-empty string (a name or an anonymous code)")
+    stem = re.sub(r"[^A-Za-z0-9_.-]", "_", participant.strip()).strip(".")
+    if not stem:
+        raise OohmgError(f"participant {participant!r} gives no usable file name: use letters or digits")
+    return Path(folder) / f"{stem[:80]}.jsonl"
+
+
+def answer_files(folder) -> list[Path]:
+    """Every ``*.jsonl`` answer file in ``folder``, sorted by name ([] when there is none)."""
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise OohmgError(f"{folder} is not a folder")
+    return sorted(folder.glob("*.jsonl")) if folder.exists() else []
+
+
+def simulate_class(questions: Sequence[StudyQuestion], folder, true_quality: dict, n: int = 25,
+                   noise: float = 1.0, seed: int = 0) -> list[Path]:
+    """``n`` SIMULATED participants (:func:`simulate_participant`, seeds ``seed .. seed + n - 1``), one
+    answer file each in ``folder`` (``sim-000.jsonl``...), as a class would leave them. For demos and
+    tests only: the qualities are made up, not measured."""
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise OohmgError(f"n must be a positive integer, got {n!r}")
+    paths = []
+    for s in range(seed, seed + n):
+        who = f"sim-{s:03d}"
+        p = answers_path(folder, who)
+        simulate_participant(questions, true_quality, noise=noise, seed=s, path=p, participant=who)
+        paths.append(p)
+    return paths
+
+
+# ------------------------------------------------------------------------------------------ pictures
+def question_figure(question: StudyQuestion, participant: str = "preview", seed: int = 0, frames: int = 5,
+                    mesh: bool = True):
+    """A static picture of one question as ``participant`` sees it: the results under the neutral labels
+    A, B, C... in their presentation order (a pose per panel, in 3D; a motion as a row of ``frames``
+    evenly spaced frames, from the side). ``mesh``: the body (default) or the bare skeleton. For a printed
+    questionnaire, or to check a study before a class takes it; the answer key is
+    ``presentation_order(question, participant, seed)``."""
+    from . import viz
+
+    order = presentation_order(question, participant, seed)
+    letters = [chr(65 + i) for i in range(len(order))]
+    if question.kind == "pose":
+        poses = torch.stack([_item_pose(question.items[m])[0] for m in order])
+        return viz.pose_grid(poses=poses, titles=letters, ncols=len(order), mesh=mesh, view="3d", legend=False,
+                             panel_size=2.2)
+    poses, trans, titles = [], [], []
+    for letter, m in zip(letters, order):
+        pose, tr = _item_pose(question.items[m])
+        tr = torch.zeros(len(pose), 3) if tr is None else torch.as_tensor(tr, dtype=torch.float32)
+        idx = np.unique(np.linspace(0, len(pose) - 1, max(1, min(frames, len(pose)))).round().astype(int))
+        poses += [pose[i] for i in idx]
+        trans += [tr[i] for i in idx]
+        titles += [f"{letter}  frame {i}" for i in idx]
+    return viz.pose_grid(poses=torch.stack(poses), trans=torch.stack(trans), titles=titles,
+                         ncols=len(poses) // len(order), view="side", mesh=mesh, legend=False, panel_size=1.6)
+
+
+def score_table_figure(table: StudyTable, labels: dict | None = None):
+    """Bar chart of a :class:`StudyTable`: one panel per kind, for each method its mean score on both
+    criteria with the bootstrap interval as error bars; the dotted line is the score of a random ranking
+    (``(n + 1) / 2``). labels: display names for methods (default: the names in the files)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from .viz import KitFigure
+
+    kinds = [k for k in KINDS if any(r.kind == k for r in table.rows)]
+    if not kinds:
+        raise OohmgError("the table has no scores to plot (no answers were read)")
+    labels = labels or {}
+    fig = KitFigure(figsize=(5.2 * len(kinds), 3.4))
+    FigureCanvasAgg(fig)
+    colours = {"realness": "#4C72B0", "consistency": "#DD8452"}
+    for a, kind in enumerate(kinds):
+        ax = fig.add_subplot(1, len(kinds), a + 1)
+        rows = [r for r in table.rows if r.kind == kind]
+        methods = sorted({r.method for r in rows}, key=lambda m: -np.mean([r.mean for r in rows if r.method == m]))
+        x = np.arange(len(methods))
+        for k, c in enumerate(CRITERIA):
+            rs = [table.get(kind, m, c) for m in methods]
+            means = np.array([r.mean for r in rs])
+            err = np.array([[r.mean - r.ci_low for r in rs], [r.ci_high - r.mean for r in rs]])
+            ax.bar(x + (k - 0.5) * 0.38, means, 0.38, yerr=err, capsize=3, color=colours[c], label=c)
+        n = len(methods)
+        ax.axhline((n + 1) / 2, color="grey", ls=":", lw=1)
+        ax.set_xticks(x, [labels.get(m, m) for m in methods], rotation=15, fontsize=8)
+        ax.set_ylim(1, n)
+        ax.set_ylabel(f"mean score (1..{n})")
+        n_p = max(r.n_participants for r in rows)
+        ax.set_title(f"{kind}s: {n_p} participants, {round(table.level * 100)}% CI", fontsize=9)
+        ax.legend(fontsize=8, loc="upper right")
+    fig.tight_layout()
+    return fig

@@ -257,3 +257,129 @@ def test_widget_3d_view_builds_viewers(tmp_path):
     w.next_button.click()
     views = [card.children[1] for card in w.items_box.children]
     assert len(views) == 4 and all(isinstance(v, widgets.MotionPlayer) for v in views)
+
+
+# ---------------------------------------------------------------------------------- build_study & co.
+def fake_pose_methods():
+    """Deterministic stand-ins: each method's pose for a text is a function of (method, text)."""
+    def gen(offset):
+        def f(texts):
+            return torch.stack([torch.full((24, 3), offset + 0.01 * len(t)) for t in texts])
+        return f
+    return {"oohmg": gen(0.0), "matching": gen(0.1), "vposer_optimize": gen(0.2)}
+
+
+def fake_motion_methods():
+    def gen(offset):
+        def f(texts, T):
+            return [(torch.full((T, 24, 3), offset + 0.01 * len(t)), torch.zeros(T, 3)) for t in texts]
+        return f
+    return {m: gen(0.1 * i) for i, m in enumerate(S.MOTION_METHODS)}
+
+
+def test_study_texts_split_and_shuffle():
+    p, m = S.study_texts()
+    assert len(p) == len(m) == 25 and not set(p) & set(m) and set(p) | set(m) == set(S.STUDY_TEXTS)
+    assert S.study_texts() == (p, m)  # the same study after a restart
+    p1, _ = S.study_texts(seed=1)
+    assert set(p1) != set(p)  # another seed puts other texts in the pose half
+    few = [f"t{i}" for i in range(10)]
+    p, m = S.study_texts(few, 6, 6)
+    assert len(p) == len(m) == 6 and len(set(p) & set(m)) == 2  # 10 texts, 12 questions: 2 shared
+    with pytest.raises(OohmgError, match="too few"):
+        S.study_texts(few, 11, 0)
+    with pytest.raises(OohmgError, match="distinct"):
+        S.study_texts(["a", "a", "b"], 1, 1)
+    with pytest.raises(OohmgError, match="at least one question"):
+        S.study_texts(few, 0, 0)
+
+
+def test_build_study_makes_the_papers_questionnaire():
+    qs = S.build_study(pose_methods=fake_pose_methods(), motion_methods=fake_motion_methods(), T=8)
+    assert [q.kind for q in qs] == ["pose"] * 25 + ["motion"] * 25
+    assert [q.id for q in qs[:2]] == ["pose-00", "pose-01"] and qs[25].id == "motion-00"
+    assert all(q.methods == sorted(S.POSE_METHODS) for q in qs[:25])
+    assert all(q.methods == sorted(S.MOTION_METHODS) for q in qs[25:])
+    pose_texts, motion_texts = S.study_texts()
+    assert [q.text for q in qs[:25]] == pose_texts and [q.text for q in qs[25:]] == motion_texts
+    # each result is the one its method made for that question's text
+    q = qs[3]
+    assert torch.allclose(q.items["matching"], torch.full((24, 3), 0.1 + 0.01 * len(q.text)))
+    m = qs[30].items["interpolation"]
+    assert m.pose.shape == (8, 24, 3) and m.trans.shape == (8, 3) and m.fps == 20.0
+    # presentation orders over 4 motion methods vary (24 possible orders)
+    assert len({tuple(S.presentation_order(q, "p1")) for q in qs[25:]}) > 5
+    # rebuilt, the questions keep their ids and texts: saved answers still refer to them
+    again = S.build_study(pose_methods=fake_pose_methods(), motion_methods=fake_motion_methods(), T=8)
+    assert [(q.id, q.text) for q in again] == [(q.id, q.text) for q in qs]
+    only_pose = S.build_study(n_motion=0, pose_methods=fake_pose_methods())
+    assert len(only_pose) == 25 and {q.kind for q in only_pose} == {"pose"}
+
+
+def test_build_study_refuses_bad_methods():
+    with pytest.raises(OohmgError, match="at least 2 methods"):
+        S.build_study(n_motion=0, pose_methods={"oohmg": fake_pose_methods()["oohmg"]})
+    short = {**fake_pose_methods(), "broken": lambda texts: torch.zeros(len(texts) - 1, 24, 3)}
+    with pytest.raises(OohmgError, match="24 results for 25 texts"):
+        S.build_study(n_motion=0, pose_methods=short)
+    with pytest.raises(OohmgError, match="unknown pose method"):
+        S.default_pose_methods(["oohmg", "avatarclip"])
+    with pytest.raises(OohmgError, match="unknown motion method"):
+        S.default_motion_methods(["motionclip"])
+
+
+def test_answers_path_and_files(tmp_path):
+    assert S.answers_path(tmp_path, "alice").name == "alice.jsonl"
+    p = S.answers_path(tmp_path, " Anna Müller/../x ")
+    assert p.parent == tmp_path and "/" not in p.name and p.name == "Anna_M_ller_.._x.jsonl"
+    with pytest.raises(OohmgError, match="non-empty"):
+        S.answers_path(tmp_path, "  ")
+    with pytest.raises(OohmgError, match="no usable file name"):
+        S.answers_path(tmp_path, "..")
+    assert S.answer_files(tmp_path / "none") == []
+    (tmp_path / "notes.txt").write_text("x")
+    with pytest.raises(OohmgError, match="not a folder"):
+        S.answer_files(tmp_path / "notes.txt")
+
+
+def test_simulated_class_aggregates_from_a_folder(tmp_path):
+    qs = S.build_study(pose_methods=fake_pose_methods(), motion_methods=fake_motion_methods(), T=4,
+                       n_pose=6, n_motion=6)
+    quality = {"oohmg": 1.0, "vposer_optimize": 0.5, "matching": 0.0,
+               "oohmg_no_initial_pose": 0.8, "interpolation": -0.5, "matching_window": 0.2}
+    paths = S.simulate_class(qs, tmp_path / "answers", quality, n=12, noise=0.7)
+    assert len(paths) == 12 and S.answer_files(tmp_path / "answers") == sorted(paths)
+    assert all(len(S.read_answers(p).records) == 12 for p in paths)
+    table = S.aggregate(S.answer_files(tmp_path / "answers"), n_boot=500)
+    assert table.n_participants == 12 and table.n_records == 144 and table.duplicates == 0
+    assert table.ordering("pose", "realness") == ["oohmg", "vposer_optimize", "matching"]
+    assert table.ordering("motion", "consistency") == ["oohmg", "oohmg_no_initial_pose", "matching_window",
+                                                        "interpolation"]
+    # 3 pose methods score 3/2/1, 4 motion methods 4/3/2/1: means sum to 6 and 10
+    assert abs(sum(table.get("pose", m, "consistency").mean for m in S.POSE_METHODS) - 6) < 1e-9
+    assert abs(sum(table.get("motion", m, "realness").mean for m in S.MOTION_METHODS) - 10) < 1e-9
+    with pytest.raises(OohmgError, match="positive integer"):
+        S.simulate_class(qs, tmp_path, quality, n=0)
+
+
+def test_pictures_of_questions_and_scores(tmp_path):
+    qs = S.build_study(pose_methods=fake_pose_methods(), motion_methods=fake_motion_methods(), T=10,
+                       n_pose=2, n_motion=2)
+    fig = S.question_figure(qs[0], "p1", mesh=False)
+    assert len(fig.axes) == 3 and [a.get_title() for a in fig.axes] == ["A", "B", "C"]
+    assert [a.get_title() for a in S.question_figure(qs[0], "p1").axes] == ["A", "B", "C"]  # the body, in 3D
+    fig = S.question_figure(qs[2], "p1", frames=4, mesh=False)
+    titles = [a.get_title() for a in fig.axes]
+    assert len(titles) == 16 and titles[:4] == ["A  frame 0", "A  frame 3", "A  frame 6", "A  frame 9"]
+    assert titles[-1] == "D  frame 9"
+    quality = dict(zip(S.POSE_METHODS + S.MOTION_METHODS[1:], [1.0, 0.0, 0.5, 0.8, -0.5, 0.2]))
+    table = S.aggregate(S.simulate_class(qs, tmp_path, quality, n=5, noise=0.0), n_boot=200)
+    fig = S.score_table_figure(table)
+    pose_ax, motion_ax = fig.axes
+    heights = sorted(round(p.get_height(), 6) for p in pose_ax.patches)
+    assert heights == [1, 1, 2, 2, 3, 3]  # noiseless: each criterion scores 3 / 2 / 1 exactly
+    assert len(motion_ax.patches) == 8 and max(p.get_height() for p in motion_ax.patches) == 4
+    assert S.score_table_figure(table).axes[0].get_xticklabels()[0].get_text() == "oohmg"
+    empty = S.StudyTable([], 0, 0, [], 0)
+    with pytest.raises(OohmgError, match="no scores"):
+        S.score_table_figure(empty)
