@@ -1,0 +1,331 @@
+"""Text to motion, end to end: text -> pose -> pose prompt -> the pretrained motion model (supplementary Sec. 2.2).
+
+    "Given a text, our text-to-pose generator synthesizes the text-consistent pose and places it in the
+    middle of a sequence of masks to form the prompt. However, we found that in this manner, the motion
+    generator usually generates a motion filled with similar poses. [...] we can use descriptions to
+    specify the fore-pose, middle pose, and post-pose to construct a motion prompt. In our experiments, we
+    found that adding an initial pose (which latent poses of VPoser is a zero vector) to the prompt can
+    significantly improve the variation of the generated motions." -- supplementary, Sec. 2.2
+
+The pieces live in their own modules: ``text2pose`` turns texts into poses, ``prompts`` builds the
+``PosePrompt``, ``motion.MaskedMotionModel`` fills it in. This module is the glue, and what the CLI and
+the notebooks call:
+
+- :func:`generate_motion` -- a ``PosePrompt`` -> :class:`Motion`, latent 0 ("During inference, the values
+  of the latent code are set as 0", Sec. 1).
+- :func:`text_to_motion` -- the paper's recipe: the text's pose in the middle, the initial pose at frame 0.
+- :func:`keys_to_motion` -- ``[(frame, text or pose), ...]``, e.g. the CLI's repeated ``--key FRAME:TEXT``.
+- :func:`generate_motions` -- texts -> ``[(pose, trans)]``, the interface of ``baselines`` and
+  ``metrics.motion_metrics_table``, batched through the motion model.
+- :func:`pose_variety` -- how different a motion's frames are from each other: the number behind "a
+  motion filled with similar poses".
+
+**Root orientation.** A key frame always gives the motion model its 21 body joints. It also gives the
+root orientation (the pelvis's tilt; heading is not part of the representation) only when the key says
+so (``prompts.Key.use_root``): poses a user passes do, generated poses (texts, the initial pose) do not,
+because the text-to-pose generator and the prior produce a body with the root at identity, and keeping
+that identity would stand every text upright (a "lying down" text would stay standing). This is
+``MaskedMotionModel.complete_poses``'s rule for ``(24, 3)`` vs ``(21, 3)`` keys.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+import torch
+
+from .errors import OohmgError
+from .motion import BODY, NUM_FEATURES, ROOT, from_features, to_features
+from .prompts import Key, PosePrompt, from_keys, with_initial_pose
+from .skeleton import forward_kinematics
+
+TextToPose = Callable[[list], torch.Tensor]
+
+
+@dataclass
+class Motion:
+    """A generated motion. pose: ``(T, 24, 3)`` axis-angle (hands at rest); trans: ``(T, 3)`` pelvis
+    position in metres (starting above the origin, heading +z); fps; prompt: the ``PosePrompt`` it was
+    completed from. Works where a ``data.Clip`` does (``widgets.MotionPlayer``, ``viz.animate_gif``), and
+    ``pose, trans = motion`` unpacks it."""
+
+    pose: torch.Tensor
+    trans: torch.Tensor
+    fps: float
+    prompt: PosePrompt | None = None
+
+    def __len__(self) -> int:
+        return self.pose.shape[0]
+
+    def __iter__(self):
+        return iter((self.pose, self.trans))
+
+    @property
+    def duration(self) -> float:
+        """Seconds from the first frame to the last."""
+        return (len(self) - 1) / self.fps
+
+    def joints(self) -> torch.Tensor:
+        """``(T, 24, 3)`` world joint positions (metres, y up) by forward kinematics."""
+        return forward_kinematics(self.pose, self.trans)
+
+    def save(self, path) -> Path:
+        """Write the motion as ``.bvh`` or ``.glb`` (chosen by the suffix; see ``export``)."""
+        from . import export
+        p = Path(path)
+        writers = {".bvh": export.write_bvh, ".glb": export.write_glb}
+        if p.suffix.lower() not in writers:
+            raise OohmgError(f"cannot write {p.name}: the suffix must be .bvh or .glb")
+        return writers[p.suffix.lower()](p, self.pose, self.trans, fps=self.fps)
+
+
+# -------------------------------------------------------------------------------------------- defaults
+def _model(model):
+    if model is None:
+        from .motion import load_motion_model
+        return load_motion_model()
+    return model
+
+
+def _generator(generator) -> TextToPose:
+    if generator is None:
+        from .text2pose import load_text2pose
+        return load_text2pose().generate
+    if not callable(generator):
+        raise OohmgError(f"generator must be a callable list[str] -> (N, 24, 3), got {type(generator).__name__}")
+    return generator
+
+
+def _check_length(T, model) -> int:
+    if isinstance(T, bool) or not isinstance(T, int):
+        raise OohmgError(f"T (the number of frames) must be an integer, got {T!r}")
+    window = model.config.window
+    if not 2 <= T <= window:
+        raise OohmgError(f"T must be in [2, {window}] (the motion model's window, "
+                         f"{window / model.config.fps:g} s at {model.config.fps:g} fps), got {T}")
+    return T
+
+
+def _check_fps(fps, model) -> float:
+    mf = float(model.config.fps)
+    try:
+        ok = abs(float(fps) - mf) < 1e-6
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise OohmgError(f"the motion model generates at {mf:g} fps, got fps={fps!r}; "
+                         f"resample the result instead (data.resample)")
+    return mf
+
+
+def _check_texts(texts) -> tuple[list[str], bool]:
+    """A text or a list of texts -> (list, whether one text was given)."""
+    single = isinstance(texts, str)
+    texts = [texts] if single else texts
+    if not isinstance(texts, (list, tuple)) or not texts:
+        raise OohmgError("give a text or a non-empty list of texts")
+    for t in texts:
+        if not isinstance(t, str):
+            raise OohmgError(f"texts must be strings, got {type(t).__name__}")
+        if not t.strip():
+            raise OohmgError("texts must not be empty")
+    return list(texts), single
+
+
+# ----------------------------------------------------------------------------------------- the glue
+def prompt_features(prompt: PosePrompt, fps: float = 20.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """The motion model's input for a prompt: ``known (T, 136)`` features and ``mask (T, 136)`` bool.
+
+    At each key frame the 21 body joints are known, and the root orientation where ``Key.use_root``
+    (see the module's note); root height and velocities are never known (a pose has none).
+    """
+    if not isinstance(prompt, PosePrompt):
+        raise OohmgError(f"expected a PosePrompt, got {type(prompt).__name__}")
+    if not prompt.keys:
+        raise OohmgError("the prompt has no key poses: nothing to complete")
+    T = prompt.length
+    known = torch.zeros(T, NUM_FEATURES)
+    mask = torch.zeros(T, NUM_FEATURES, dtype=torch.bool)
+    for t, k in prompt.keys.items():
+        known[t] = to_features(k.pose[None], torch.zeros(1, 3), fps)[0]
+        mask[t, BODY] = True
+        mask[t, ROOT] = k.use_root
+    return known, mask
+
+
+@torch.no_grad()
+def _complete(model, known: torch.Tensor, mask: torch.Tensor, latent: torch.Tensor | None) -> torch.Tensor:
+    """``(N, T, 136)`` known features and mask -> ``(N, T, 136)``; latent None: 0, the paper's inference."""
+    if latent is None:
+        return model.complete(known, mask)
+    was = model.training
+    model.eval()
+    try:
+        x = model.normalise(known.to(model.feat_mean))
+        return model.denormalise(model.generate(latent.to(x), x, mask.to(x.device)))
+    finally:
+        model.train(was)
+
+
+def _latents(n: int, model, seed: int | None) -> torch.Tensor | None:
+    """None (latent 0) without a seed; with one, ``(n, latent_dim)`` draws from N(0, I) (the prior the
+    encoder's KL term pulls towards): other motions for the same prompt, reproducibly."""
+    if seed is None:
+        return None
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise OohmgError(f"seed must be an integer or None, got {seed!r}")
+    g = torch.Generator().manual_seed(seed)
+    return torch.randn(n, model.config.latent_dim, generator=g)
+
+
+def generate_motions_from_prompts(prompts: Sequence[PosePrompt], model=None, seed: int | None = None) -> list[Motion]:
+    """Complete several prompts in one pass of the motion model (prompts of one length are batched)."""
+    model = _model(model)
+    prompts = list(prompts)
+    if not prompts:
+        raise OohmgError("no prompts given")
+    fps = float(model.config.fps)
+    for p in prompts:
+        if not isinstance(p, PosePrompt):
+            raise OohmgError(f"expected PosePrompts, got {type(p).__name__}")
+        _check_length(p.length, model)
+    out: list[Motion | None] = [None] * len(prompts)
+    z_all = _latents(len(prompts), model, seed)
+    for T in sorted({p.length for p in prompts}):
+        idx = [i for i, p in enumerate(prompts) if p.length == T]
+        feats = [prompt_features(prompts[i], fps) for i in idx]
+        known = torch.stack([k for k, _ in feats])
+        mask = torch.stack([m for _, m in feats])
+        z = None if z_all is None else z_all[idx]
+        pose, trans = from_features(_complete(model, known, mask, z).cpu(), fps)
+        for j, i in enumerate(idx):
+            out[i] = Motion(pose[j], trans[j], fps, prompts[i])
+    return out
+
+
+def generate_motion(prompt: PosePrompt, model=None, seed: int | None = None) -> Motion:
+    """Complete one ``PosePrompt`` (``T <= model.config.window`` frames) into a :class:`Motion`.
+
+    model: a ``motion.MaskedMotionModel`` (default ``load_motion_model()``). seed: None (default) uses
+    latent 0, the paper's inference, so the same prompt always gives the same motion; an integer draws the
+    latent from N(0, I) with that seed instead (a reproducible variation the paper does not use).
+    """
+    if not isinstance(prompt, PosePrompt):
+        raise OohmgError(f"generate_motion takes a PosePrompt (see prompts.pose_prompt), got {type(prompt).__name__}")
+    return generate_motions_from_prompts([prompt], model, seed)[0]
+
+
+def text_prompts(texts: Sequence[str], T: int = 60, initial_pose: bool = True,
+                 generator: TextToPose | None = None, fps: float = 20.0) -> list[PosePrompt]:
+    """The paper's prompt for each text: its generated pose at frame ``T // 2`` (``prompts.pose_prompt``)
+    and, with ``initial_pose``, the prior's zero-latent pose at frame 0 (``prompts.with_initial_pose``).
+    The generator is called once for all texts."""
+    texts, _ = _check_texts(texts)
+    poses = _generator(generator)(texts)
+    if not isinstance(poses, torch.Tensor) or poses.dim() != 3 or poses.shape[0] != len(texts):
+        raise OohmgError(f"the generator must return ({len(texts)}, 24, 3) poses, got "
+                         f"{tuple(poses.shape) if isinstance(poses, torch.Tensor) else type(poses).__name__}")
+    init = None
+    if initial_pose:
+        from .prior import load_prior
+        init = load_prior().initial_pose()
+    out = []
+    for text, pose in zip(texts, poses):
+        p = PosePrompt(T, {T // 2: Key(pose, "text", text)}, fps)
+        out.append(with_initial_pose(p, init) if initial_pose else p)
+    return out
+
+
+def text_to_motion(texts, T: int = 60, fps: float = 20.0, initial_pose: bool = True,
+                   generator: TextToPose | None = None, model=None, seed: int | None = None):
+    """Text(s) -> :class:`Motion` (a list of them for a list of texts), the paper's way (Sec. 2.2).
+
+    T: frames, in ``[2, model.config.window]`` (60 = 3 s at 20 fps); fps: must be the model's (20);
+    initial_pose: add the initial pose at frame 0 (default, the paper's choice; Table 3);
+    generator: ``list[str] -> (N, 24, 3)`` (default ``load_text2pose().generate``); model: the motion
+    model (default ``load_motion_model()``); seed: see :func:`generate_motion`.
+    """
+    texts, single = _check_texts(texts)
+    model = _model(model)
+    T = _check_length(T, model)
+    fps = _check_fps(fps, model)
+    motions = generate_motions_from_prompts(text_prompts(texts, T, initial_pose, generator, fps), model, seed)
+    return motions[0] if single else motions
+
+
+def keys_to_motion(keys: Sequence[tuple[int, object]], T: int = 60, fps: float = 20.0, initial_pose: bool = True,
+                   generator: TextToPose | None = None, model=None, seed: int | None = None) -> Motion:
+    """``[(frame, text or (24, 3) / (21, 3) pose), ...]`` -> :class:`Motion`.
+
+    Texts go through ``generator`` (loaded only when a key is a text). With ``initial_pose`` the initial
+    pose goes to frame 0 unless a key is already there: then the user's key is the start.
+    """
+    model = _model(model)
+    T = _check_length(T, model)
+    fps = _check_fps(fps, model)
+    keys = list(keys)
+    for item in keys:
+        if not (isinstance(item, (tuple, list)) and len(item) == 2):
+            raise OohmgError(f"each key must be a (frame, text or pose) pair, got {item!r}")
+    if any(isinstance(x, str) and not x.strip() for _, x in keys):
+        raise OohmgError("key texts must not be empty")
+    gen = _generator(generator) if any(isinstance(x, str) for _, x in keys) else None
+    prompt = from_keys(keys, T, gen, fps)
+    if initial_pose and 0 not in prompt.keys:
+        prompt = with_initial_pose(prompt)
+    return generate_motion(prompt, model, seed)
+
+
+def parse_key(spec: str) -> tuple[int, str]:
+    """The CLI's ``--key FRAME:TEXT`` -> ``(frame, text)``, e.g. ``"30:a person jumping"``."""
+    frame, sep, text = str(spec).partition(":")
+    try:
+        f = int(frame.strip())
+    except ValueError:
+        f = None
+    if not sep or f is None:
+        raise OohmgError(f"--key {spec!r}: expected FRAME:TEXT, e.g. 30:'a person jumping'")
+    if not text.strip():
+        raise OohmgError(f"--key {spec!r}: the text after the colon is empty")
+    return f, text.strip()
+
+
+def generate_motions(texts: list[str], T: int = 60, initial_pose: bool = True,
+                     generator: TextToPose | None = None, model=None) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """``[(pose (T, 24, 3), trans (T, 3))]``, one per text: the baselines' interface, for
+    ``metrics.motion_metrics_table``."""
+    return [(m.pose, m.trans) for m in text_to_motion(list(texts), T, initial_pose=initial_pose,
+                                                      generator=generator, model=model)]
+
+
+def complete_kp(condition_poses: torch.Tensor, T: int = 60, initial_pose: bool = False, model=None) -> Motion:
+    """The KP protocol (Sec. 2.6) for the motion model: ``(K, 24, 3)`` condition poses placed at
+    ``metrics.kp_frames(K, T)`` as body-only keys (cluster poses have no meaningful root), completed.
+    ``initial_pose`` off by default: KP asks whether the given poses are kept, not what else is added."""
+    from .metrics import kp_frames
+    c = torch.as_tensor(condition_poses, dtype=torch.float32)
+    if c.dim() != 3 or c.shape[1:] != (24, 3):
+        raise OohmgError(f"condition poses must have shape (K, 24, 3), got {tuple(c.shape)}")
+    model = _model(model)
+    keys = {f: Key(p, "given", use_root=False) for f, p in zip(kp_frames(len(c), T), c)}
+    prompt = PosePrompt(_check_length(T, model), keys, float(model.config.fps))
+    if initial_pose and 0 not in prompt.keys:
+        prompt = with_initial_pose(prompt)
+    return generate_motion(prompt, model)
+
+
+# ------------------------------------------------------------------------------------------ diagnosis
+def pose_variety(motion) -> float:
+    """Mean distance (metres per joint) between the body poses of every pair of frames: 0 for a motion
+    that holds one pose, larger the more the body changes. Root-relative joints (where the body stands and
+    faces does not count), as ``metrics.kp`` measures. motion: a :class:`Motion`, ``(pose, trans)`` or a
+    ``(T, 24, 3)`` pose."""
+    from .metrics import root_relative_joints
+    pose = motion.pose if isinstance(motion, Motion) else motion[0] if isinstance(motion, (tuple, list)) else motion
+    if not isinstance(pose, torch.Tensor) or pose.dim() != 3 or pose.shape[1:] != (24, 3) or len(pose) < 2:
+        raise OohmgError("pose_variety needs a motion of at least 2 frames, (T, 24, 3)")
+    j = root_relative_joints(pose.float())
+    d = (j[:, None] - j[None]).norm(dim=-1).mean(-1)
+    T = len(pose)
+    return float(d.sum() / (T * (T - 1)))

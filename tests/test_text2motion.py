@@ -1,0 +1,200 @@
+"""Text to motion end to end (supplementary Sec. 2.2): prompts completed by the shipped motion model.
+
+Texts go through a fake generator (a fixed mocap pose per text) so that these tests measure the glue and
+the motion model, not the text-to-pose network; one test uses the shipped generator.
+"""
+import pytest
+import torch
+
+from oohmg_lite import data, motion
+from oohmg_lite import text2motion as t2m
+from oohmg_lite.errors import OohmgError
+from oohmg_lite.metrics import root_relative_joints
+from oohmg_lite.prior import load_prior
+from oohmg_lite.prompts import PosePrompt, from_keys, pose_prompt
+
+# Measured with the shipped lite motion model (mean per-joint error, root-relative joints, metres):
+# three mocap keys at frames 8/30/52, 20 random draws: worst key 0.034 on average, 0.051 at most;
+# the 26 text2pose.CONCEPT_PROMPTS texts: the text's pose at frame 30 0.056 mean / 0.095 max, the initial
+# pose at frame 0 0.057 / 0.070. The thresholds leave room for a retrained model of the same quality.
+KEY_THRESHOLD_M = 0.10
+TEXT_KEY_THRESHOLD_M = 0.13
+INIT_THRESHOLD_M = 0.10
+
+
+def body_error(pose_a, pose_b):
+    """Mean per-joint distance (metres) of the root-relative joints: ``(..., 24, 3)`` x2 -> ``(...)``."""
+    return (root_relative_joints(pose_a) - root_relative_joints(pose_b)).norm(dim=-1).mean(-1)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return motion.load_motion_model()
+
+
+@pytest.fixture(scope="module")
+def bank():
+    """Mocap frames (root at identity): real poses for keys."""
+    return data.pose_bank(fps=20)
+
+
+class FakeGenerator:
+    """list[str] -> (N, 24, 3): a mocap pose chosen by the text's characters (deterministic), calls recorded."""
+
+    def __init__(self, bank):
+        self.bank, self.calls = bank, []
+
+    def __call__(self, texts):
+        self.calls.append(list(texts))
+        return self.bank[torch.tensor([sum(map(ord, t)) * 7 % len(self.bank) for t in texts])]
+
+
+def test_generate_motion_is_complete_poses_with_the_keys_root_rule(model, bank):
+    given = bank[200].clone()
+    given[0] = torch.tensor([0.4, 0.0, 0.0])            # a tilted pelvis the motion should follow
+    prompt = from_keys([(12, given), (40, "a person squatting down low")], T=50,
+                       generator=FakeGenerator(bank))
+    m = t2m.generate_motion(prompt, model)
+    # A given (24, 3) pose brings its root; a text's pose only its body ((21, 3) for complete_poses).
+    pose, trans = model.complete_poses({12: given, 40: prompt.keys[40].pose[1:22]}, 50)
+    assert torch.equal(m.pose, pose) and torch.equal(m.trans, trans)
+    assert m.prompt is prompt and m.fps == model.config.fps
+
+
+def test_key_frames_are_honoured(model, bank):
+    frames = [8, 30, 52]
+    poses = bank[[150, 700, 1200]]
+    m = t2m.keys_to_motion(list(zip(frames, poses)), T=60, model=model, initial_pose=False)
+    err = body_error(m.pose[frames], poses)
+    assert float(err.max()) < KEY_THRESHOLD_M, err
+    # ... and not because every frame is near every key: a key's pose is far from the other keys' frames.
+    other = body_error(m.pose[[frames[1], frames[2], frames[0]]], poses)
+    assert float(other.min()) > 2 * float(err.max()), (other, err)
+
+
+def test_the_initial_pose_is_at_frame_0_by_default(model, bank):
+    g = FakeGenerator(bank)
+    init = load_prior().initial_pose()
+    m = t2m.text_to_motion("kneeling on the ground", T=60, generator=g, model=model)
+    assert sorted(m.prompt.keys) == [0, 30] and m.prompt.keys[0].source == "initial pose"
+    assert torch.equal(m.prompt.keys[0].pose, init)
+    assert float(body_error(m.pose[0], init)) < INIT_THRESHOLD_M
+    bare = t2m.text_to_motion("kneeling on the ground", T=60, generator=g, model=model, initial_pose=False)
+    assert sorted(bare.prompt.keys) == [30]
+    assert not torch.equal(bare.pose, m.pose)
+
+
+def test_texts_are_batched_and_shapes(model, bank):
+    g = FakeGenerator(bank)
+    texts = ["kneeling on the ground", "leaning backwards", "a person squatting down low"]
+    ms = t2m.text_to_motion(texts, T=40, generator=g, model=model)
+    assert g.calls == [texts] and len(ms) == 3
+    for m, t in zip(ms, texts):
+        assert m.pose.shape == (40, 24, 3) and m.trans.shape == (40, 3) and len(m) == 40
+        assert m.joints().shape == (40, 24, 3) and m.prompt.keys[20].text == t
+        assert abs(m.duration - 39 / 20) < 1e-9
+    one = t2m.text_to_motion(texts[1], T=40, generator=g, model=model)
+    assert torch.allclose(one.pose, ms[1].pose, atol=1e-5)     # a batch of 3 = three single calls
+    pairs = t2m.generate_motions(texts, T=40, generator=g, model=model)
+    assert all(torch.equal(p, m.pose) and torch.equal(tr, m.trans) for (p, tr), m in zip(pairs, ms))
+    short = t2m.text_to_motion("leaning backwards", T=2, generator=g, model=model)
+    assert short.pose.shape == (2, 24, 3)
+    pose, trans = short                                        # unpacks like a (pose, trans) pair
+    assert pose is short.pose and trans is short.trans
+
+
+def test_joints_are_world_frame_y_up(model, bank):
+    m = t2m.keys_to_motion([(30, bank[0])], T=60, model=model)
+    j = m.joints()
+    assert torch.allclose(j[:, 0], m.trans, atol=1e-6)        # the pelvis is at trans
+    head, feet = j[:, 15, 1], j[:, [10, 11], 1].min(-1).values
+    assert float((head - feet).min()) > 1.0                    # standing: the head is a metre above the feet
+    assert float(feet.mean()) < 0.2                            # near the floor y = 0
+
+
+def test_determinism_and_seeds(model, bank):
+    g = FakeGenerator(bank)
+    a = t2m.text_to_motion("leaning backwards", generator=g, model=model)
+    b = t2m.text_to_motion("leaning backwards", generator=g, model=model)
+    assert torch.equal(a.pose, b.pose) and torch.equal(a.trans, b.trans)
+    s1 = t2m.text_to_motion("leaning backwards", generator=g, model=model, seed=1)
+    s1b = t2m.text_to_motion("leaning backwards", generator=g, model=model, seed=1)
+    s2 = t2m.text_to_motion("leaning backwards", generator=g, model=model, seed=2)
+    assert torch.equal(s1.pose, s1b.pose)
+    assert float(body_error(s1.pose, s2.pose).mean()) > 1e-3 and float(body_error(s1.pose, a.pose).mean()) > 1e-3
+
+
+def test_pose_variety(bank):
+    held = bank[300][None].expand(20, 24, 3).clone()
+    assert t2m.pose_variety(held) == pytest.approx(0.0, abs=1e-7)
+    walk = data.resample(data.load_clip("cartwheel"), 20)
+    v = t2m.pose_variety((walk.pose, walk.trans))
+    assert 0.1 < v < 1.0                                       # a cartwheel changes the body a lot
+    two = torch.stack([bank[0], bank[900]])
+    assert t2m.pose_variety(two) == pytest.approx(float(body_error(bank[0], bank[900])), rel=1e-5)
+    with pytest.raises(OohmgError):
+        t2m.pose_variety(bank[:1])
+
+
+def test_complete_kp_places_the_poses(model, bank):
+    c = bank[[100, 800]]
+    m = t2m.complete_kp(c, T=60, model=model)
+    assert sorted(m.prompt.keys) == [20, 40]
+    assert float(body_error(m.pose[[20, 40]], c).max()) < KEY_THRESHOLD_M
+
+
+def test_save_bvh(model, bank, tmp_path):
+    from oohmg_lite.export import read_bvh
+    m = t2m.keys_to_motion([(10, bank[5])], T=20, model=model)
+    p = m.save(tmp_path / "m.bvh")
+    names, parents, offsets, fps, pose, trans = read_bvh(p)
+    assert fps == pytest.approx(20.0) and pose.shape[0] == 20
+    assert torch.allclose(trans, m.trans, atol=1e-4)
+    with pytest.raises(OohmgError, match="suffix"):
+        m.save(tmp_path / "m.txt")
+
+
+def test_parse_key():
+    assert t2m.parse_key("30:a person jumping") == (30, "a person jumping")
+    assert t2m.parse_key(" 5 : arms up: high ") == (5, "arms up: high")
+    for bad in ["a person", "x:arms up", "10:", "10:  "]:
+        with pytest.raises(OohmgError):
+            t2m.parse_key(bad)
+
+
+def test_bad_input_raises_oohmg_error(model, bank):
+    g = FakeGenerator(bank)
+    cases = [
+        (lambda: t2m.keys_to_motion([(60, bank[0])], T=60, model=model), "outside"),
+        (lambda: t2m.keys_to_motion([(-1, bank[0])], T=60, model=model), "outside"),
+        (lambda: t2m.keys_to_motion([(5, "  ")], T=60, generator=g, model=model), "empty"),
+        (lambda: t2m.keys_to_motion([5, bank[0]], T=60, model=model), "pair"),
+        (lambda: t2m.keys_to_motion([(5, bank[0]), (5, bank[1])], T=60, model=model), "duplicate"),
+        (lambda: t2m.text_to_motion("", generator=g, model=model), "empty"),
+        (lambda: t2m.text_to_motion([], generator=g, model=model), "non-empty"),
+        (lambda: t2m.text_to_motion([3], generator=g, model=model), "strings"),
+        (lambda: t2m.text_to_motion("arms up", T=1, generator=g, model=model), r"\[2, 60\]"),
+        (lambda: t2m.text_to_motion("arms up", T=61, generator=g, model=model), r"\[2, 60\]"),
+        (lambda: t2m.text_to_motion("arms up", T=30.0, generator=g, model=model), "integer"),
+        (lambda: t2m.text_to_motion("arms up", fps=30, generator=g, model=model), "20 fps"),
+        (lambda: t2m.text_to_motion("arms up", generator=lambda t: torch.zeros(5, 24, 3), model=model), "generator"),
+        (lambda: t2m.text_to_motion("arms up", generator=g, model=model, seed=1.5), "seed"),
+        (lambda: t2m.generate_motion("arms up", model), "PosePrompt"),
+        (lambda: t2m.generate_motion(PosePrompt(61, {}), model), r"\[2, 60\]"),
+        (lambda: t2m.generate_motion(PosePrompt(30, {}), model), "no key poses"),
+    ]
+    for fn, match in cases:
+        with pytest.raises(OohmgError, match=match):
+            fn()
+
+
+def test_shipped_text_to_pose_end_to_end(model):
+    from oohmg_lite.text2pose import load_text2pose
+    gen = load_text2pose()
+    texts = ["a person squatting down low", "someone raising the left hand high"]
+    ms = t2m.text_to_motion(texts, model=model)               # the default generator is the shipped one
+    want = gen.generate(texts)
+    for m, w in zip(ms, want):
+        assert torch.equal(m.prompt.keys[30].pose, w)
+        assert float(body_error(m.pose[30], w)) < TEXT_KEY_THRESHOLD_M
+        assert float(body_error(m.pose[0], m.prompt.keys[0].pose)) < INIT_THRESHOLD_M
