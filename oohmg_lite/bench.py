@@ -22,6 +22,15 @@ from .errors import OohmgError
 TEXT = "a person raising both arms above the head"
 
 
+def _fresh_texts():
+    """A new wording per call, so that no stage answers from a cache of text features (the mini teacher
+    caches sentence embeddings): "one text, text encoding included" means encoding it every time."""
+    i = 0
+    while True:
+        i += 1
+        yield f"{TEXT}, take {i}"
+
+
 def _median_seconds(fn, repeats: int) -> float:
     fn()  # warm-up: first calls pay for lazy loading and allocation
     times = []
@@ -82,27 +91,27 @@ def run(n_poses: int = 32, repeats: int = 3, frames: int = 60, threads: int | No
     def t2p_stage():
         from .text2pose import load_text2pose
         g = state["t2p"] = load_text2pose()
-        res["text_to_pose_ms"] = 1000 * _median_seconds(lambda: g.generate([TEXT]), repeats)
+        texts = _fresh_texts()
+        res["text_to_pose_ms"] = 1000 * _median_seconds(lambda: g.generate([next(texts)]), repeats)
 
     def vposer_stage():
         from .baselines import VPoserOptimize
         from .prior import load_prior
         opt = VPoserOptimize(state["tpa"], load_prior())
-        res["vposer_optimize_ms"] = 1000 * _median_seconds(lambda: opt.generate([TEXT]), repeats)
+        texts = _fresh_texts()
+        res["vposer_optimize_ms"] = 1000 * _median_seconds(lambda: opt.generate([next(texts)]), repeats)
         res["vposer_optimize_steps"] = opt.last_run.steps
 
     def motion_stage():
         from .baselines import Interpolation
         from .motion import load_motion_model
-        from .prompts import pose_prompt
-        model, g = load_motion_model(), state["t2p"]
-
-        def text_to_motion():
-            prompt = pose_prompt(TEXT, T=frames, generator=g)
-            return model.complete_poses({f: k.pose for f, k in prompt.keys.items()}, frames)
-        res["text_to_motion_ms"] = 1000 * _median_seconds(text_to_motion, repeats)
+        from .text2motion import text_to_motion
+        model, g = load_motion_model(), state["t2p"].generate
+        texts = _fresh_texts()
+        res["text_to_motion_ms"] = 1000 * _median_seconds(
+            lambda: text_to_motion(next(texts), T=frames, generator=g, model=model), repeats)
         interp = Interpolation()
-        res["interpolation_ms"] = 1000 * _median_seconds(lambda: interp.generate_motion(TEXT, frames), repeats)
+        res["interpolation_ms"] = 1000 * _median_seconds(lambda: interp.generate_motion(next(texts), frames), repeats)
 
     attempt("render", render_stage)
     attempt("original_pipeline", teacher_stage)
