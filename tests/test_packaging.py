@@ -48,3 +48,33 @@ def test_package_imports_without_heavy_modules():
     code = "import oohmg_lite.skeleton, sys; print('pyrender' in sys.modules, 'sentence_transformers' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"]
+
+
+def test_kit_lab_serves_the_notebooks():
+    """The README's first command: JupyterLab on notebooks/ (here without a browser, on a free port)."""
+    import json
+    import socket
+    import time
+    import urllib.request
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = subprocess.Popen(["bash", str(ROOT / "kit"), "lab", "--no-browser", f"--port={port}", "--ip=127.0.0.1",
+                             "--IdentityProvider.token=kit-test", "--ServerApp.port_retries=0"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        deadline, names = time.time() + 90, None
+        while time.time() < deadline and names is None:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/contents?token=kit-test", timeout=5) as r:
+                    names = {c["name"] for c in json.load(r)["content"]}
+            except OSError:
+                assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+                time.sleep(1)
+        assert names is not None, "JupyterLab did not answer within 90 s"
+        assert {p.name for p in (ROOT / "notebooks").glob("*.ipynb")} <= names
+    finally:
+        import os
+        import signal
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait(timeout=30)
