@@ -30,3 +30,4 @@ dependencies:
       - nbval>=0.10
       - pytest-timeout>=2.1
       - playwright>=1.49
+      - pybullet>=3.2
