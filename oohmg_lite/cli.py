@@ -256,6 +256,8 @@ STAGES = {
     "prior": ("prior", "train_prior", "PriorConfig", {}, "prior/vposer_lite.pt"),
     "tpa": ("tpa", "train_tpa", "TPAConfig", {}, "tpa/tpa_lite.pt"),
     "t2p": ("text2pose", "train_text2pose", "Text2PoseConfig", {"evaluate": "pipeline"}, "text2pose/t2p_wordless_lite.pt"),
+    "text2pose": ("text2pose", "train_text2pose", "Text2PoseConfig", {"evaluate": "pipeline"},
+                  "text2pose/t2p_wordless_lite.pt"),   # the same stage as t2p, under its module's name
     "motion": ("motion", "train_motion", "MotionConfig", {}, "motion/motion_lite.pt"),
     "motion-vae": ("motion", "train_motion", "MotionConfig", {"vae": True}, "motion/motion_vae_lite.pt"),
 }
@@ -265,7 +267,7 @@ def _default_out(a) -> Path:
     """lite: the shipped file in assets/ (that is how it was made); paper or quick: runs/STAGE_CONFIG.pt."""
     from .assets import REPO_ROOT, assets_dir
     shipped = STAGES[a.stage][4]
-    if a.stage == "t2p" and a.mode not in (None, "random"):
+    if a.stage in ("t2p", "text2pose") and a.mode not in (None, "random"):
         shipped = f"text2pose/t2p_{a.mode.replace('+', '_')}_lite.pt"
     if a.config == "lite" and not a.quick and not a.set:
         return assets_dir() / shipped
@@ -313,7 +315,7 @@ def cmd_train(a) -> None:
     kwargs = dict(extra, out=out)
     if a.stage != "teacher":  # the teacher records itself (weights and bank) when it writes into assets/
         kwargs["register"] = out.resolve().is_relative_to(assets_dir().resolve())
-    if a.stage == "t2p":
+    if a.stage in ("t2p", "text2pose"):
         kwargs.update({k: v for k, v in (("mode", a.mode), ("loss", a.loss), ("lambda_l2", a.lambda_l2)) if v is not None})
     from .train import cleanup, init_distributed, is_main
     init_distributed()            # no-op unless launched by torchrun

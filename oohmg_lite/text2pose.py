@@ -120,7 +120,8 @@ class Text2PoseConfig:
     @classmethod
     def lite(cls) -> "Text2PoseConfig":
         """~4-5 minutes on a CPU core (measured 270 s, 6000 steps); 2.4 MB of weights."""
-        return cls(hidden=256, blocks=4, epochs=6, iters_per_epoch=1000, batch_size=256)
+        # One thread, as the shipped weights were trained (two were ~10x slower on a shared two-core machine).
+        return cls(hidden=256, blocks=4, epochs=6, iters_per_epoch=1000, batch_size=256, threads=1)
 
     @classmethod
     def quick(cls) -> "Text2PoseConfig":

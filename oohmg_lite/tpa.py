@@ -87,8 +87,10 @@ class TPAConfig:
     @classmethod
     def lite(cls) -> "TPAConfig":
         """~4-5 minutes on a CPU core (measured 258 s), plus ~75 s rendering 2000 new poses once; 2.5 MB."""
+        # One thread, as the shipped weights were trained: a second one made these small matrices ~20x
+        # slower on a shared two-core machine.
         return cls(hidden=256, blocks=4, steps=12000, batch_size=256, lr=1e-3, weight_decay=1e-4,
-                   n_prior=1000, n_perturbed=1000)
+                   n_prior=1000, n_perturbed=1000, threads=1)
 
     @classmethod
     def quick(cls) -> "TPAConfig":
