@@ -234,8 +234,11 @@ def read_answers(path, missing_ok: bool = True) -> AnswerFile:
         try:
             rec = json.loads(line.decode("utf-8"))
             _check_record(rec)
-        except (UnicodeDecodeError, json.JSONDecodeError, ValueError) as e:
-            out.corrupt.append((str(path), n, str(e).splitlines()[0][:120]))
+        except RecursionError:  # json.loads on a line of thousands of nested brackets
+            out.corrupt.append((str(path), n, "nested too deeply to be an answer"))
+            continue
+        except (UnicodeDecodeError, json.JSONDecodeError, ValueError, TypeError) as e:
+            out.corrupt.append((str(path), n, (str(e).splitlines() or [type(e).__name__])[0][:120]))
             continue
         out.records.append(rec)
     return out

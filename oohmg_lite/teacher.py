@@ -475,6 +475,8 @@ class Bank:
 
 def load_bank(path: str | os.PathLike | None = None) -> Bank:
     """The shipped pose bank ``assets/bank/bank.npz`` (hash-checked), or another bank file."""
+    import zipfile
+
     from .assets import asset_path
 
     p = asset_path(BANK) if path is None else Path(path)
@@ -485,5 +487,6 @@ def load_bank(path: str | os.PathLike | None = None) -> Bank:
             return Bank(torch.from_numpy(z["poses"].astype(np.float32)),
                         torch.from_numpy(z["features"].astype(np.float32)),
                         z["labels"].astype(str), str(z["teacher"]) if "teacher" in z else "mini")
-    except (OSError, KeyError, ValueError) as e:
-        raise OohmgError(f"pose bank {p} cannot be read: {str(e).splitlines()[0][:200]}") from None
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as e:  # BadZipFile: a truncated file
+        why = (str(e).strip().splitlines() or [type(e).__name__])[0][:200]
+        raise OohmgError(f"pose bank {p} cannot be read: {why}") from None

@@ -118,6 +118,23 @@ def test_corrupt_lines_are_skipped_and_counted(tmp_path):
     assert S.answered_questions(path, "sim-000") == {"pose-00", "pose-01", "pose-02"}
 
 
+def test_deeply_nested_line_is_skipped_like_other_corrupt_lines(tmp_path):
+    qs = questions(3, 0)
+    path = tmp_path / "a.jsonl"
+    S.simulate_participant(qs[:1], POSE_Q, noise=0.3, seed=0, path=path)
+    good = json.loads(path.read_text().splitlines()[0])
+    with open(path, "a") as f:
+        f.write("[" * 100_000 + "]" * 100_000 + "\n")              # json.loads: RecursionError
+        f.write(json.dumps({**good, "question": "pose-01", "realness": [[[1]]]}) + "\n")
+    S.simulate_participant(qs[2:3], POSE_Q, noise=0.3, seed=0, path=path)
+    read = S.read_answers(path)
+    assert len(read.records) == 2 and [c[1] for c in read.corrupt] == [2, 3]
+    assert "nested too deeply" in read.corrupt[0][2]
+    with pytest.warns(UserWarning, match="skipped 2 corrupt"):
+        table = S.aggregate(path)
+    assert table.n_records == 2 and len(table.corrupt) == 2
+
+
 def test_duplicates_and_bad_paths(tmp_path):
     qs = questions(3, 0)
     path = tmp_path / "a.jsonl"
