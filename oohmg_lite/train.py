@@ -24,6 +24,7 @@ not have to think about:
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import os
 import random
@@ -40,6 +41,7 @@ from .errors import OohmgError
 
 CKPT_FORMAT = "oohmg-lite-train-1"
 WEIGHTS_FORMAT = "oohmg-lite-weights-1"
+CKPT_EVERY = 1000  # fit's default checkpoint interval (steps); the CLI's --ckpt-every sets it for every stage
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -180,6 +182,16 @@ def as_plain(obj: Any, where: str = "config") -> Any:
                      f"lists and dicts")
 
 
+def _config_diff(old: Any, new: Any) -> dict:
+    """``{"config.key": (old, new)}`` for the fields of two plain configs that differ (tuples equal lists)."""
+    def canon(v):
+        return json.dumps(v, sort_keys=True, default=str)
+    if not (isinstance(old, dict) and isinstance(new, dict)):
+        return {} if canon(old) == canon(new) else {"config": (old, new)}
+    return {f"config.{k}": (old.get(k), new.get(k)) for k in sorted(set(old) | set(new))
+            if canon(old.get(k)) != canon(new.get(k))}
+
+
 def _unwrap(model: nn.Module) -> nn.Module:
     return model.module if isinstance(model, nn.parallel.DistributedDataParallel) else model
 
@@ -203,7 +215,7 @@ def fit(model: nn.Module,
         steps: int, lr: float, batch_size: int, weight_decay: float = 0.0,
         grad_clip: float | None = None,
         ckpt_path: str | os.PathLike | None = None, config: Any = None, resume: bool = True,
-        ckpt_every: int = 1000, log_every: int = 50, progress: bool = True, desc: str | None = None,
+        ckpt_every: int | None = None, log_every: int = 50, progress: bool = True, desc: str | None = None,
         seed: int = 0, device: str | torch.device | None = None, find_unused_parameters: bool = False,
         callback: Callable[[int, nn.Module, dict], None] | None = None) -> dict[str, list]:
     """Train ``model`` in place with AdamW + CosineAnnealingLR(T_max=steps); return the history.
@@ -218,14 +230,16 @@ def fit(model: nn.Module,
       steps, each the mean since the previous entry over all ranks (after a resume, the first entry
       averages the steps since the checkpoint). ``callback(step, model, logs)`` runs on every rank at
       those steps, after any checkpoint of that step: raising from it stops the run, resumable.
-    - ``ckpt_path``: written every ``ckpt_every`` steps and at the end (rank 0, atomically); with
-      ``resume`` an existing one is loaded and training continues at its step on the same schedule. A
-      finished checkpoint makes ``fit`` load the weights and return at once.
+    - ``ckpt_path``: written every ``ckpt_every`` steps (default ``CKPT_EVERY``) and at the end (rank 0,
+      atomically); with ``resume`` an existing one is loaded and training continues at its step on the
+      same schedule. One made with other settings or another ``config`` is refused. A finished
+      checkpoint makes ``fit`` load the weights and return at once.
     - ``device``: None keeps the model where it is; "auto" picks CUDA when present.
     - Dropout in ``model`` and any ``torch.rand*`` in ``loss_fn`` draw from the global generator, reseeded
       from ``(seed, step, rank)`` each step; the caller's global RNG state is restored on return.
     """
-    if steps < 1 or batch_size < 1 or lr <= 0 or log_every < 1 or ckpt_every < 1:
+    ckpt_every = CKPT_EVERY if ckpt_every is None else ckpt_every
+    if steps < 1 or batch_size < 1 or not 0 < lr < math.inf or log_every < 1 or ckpt_every < 1:
         raise OohmgError(f"fit needs steps, batch_size, log_every, ckpt_every >= 1 and lr > 0; got steps={steps}, "
                          f"batch_size={batch_size}, lr={lr}, log_every={log_every}, ckpt_every={ckpt_every}")
     rank, world = get_dist()
@@ -252,10 +266,12 @@ def fit(model: nn.Module,
             raise OohmgError(f"{ckpt_path} is not a training checkpoint of oohmg_lite.train.fit; "
                              f"delete it or pass resume=False")
         diff = {k: (ck["settings"].get(k), v) for k, v in settings.items() if ck["settings"].get(k) != v}
+        if config is not None and ck.get("config") is not None:
+            diff.update(_config_diff(ck["config"], config))
         if diff:
             said = ", ".join(f"{k}: checkpoint {a} vs now {b}" for k, (a, b) in diff.items())
             raise OohmgError(f"{ckpt_path} was made with other settings ({said}); use the same settings, "
-                             f"another ckpt_path, or resume=False")
+                             f"delete the checkpoint to start over, use another ckpt_path, or resume=False")
         load_state(model, ck["model"], f"checkpoint {ckpt_path}")
         try:
             opt.load_state_dict(ck["optimizer"])

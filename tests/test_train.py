@@ -225,3 +225,23 @@ def test_torchrun_two_processes_equal_one_process_with_combined_batch(tmp_path):
     ck = torch.load(tmp_path / "ckpt.pt", weights_only=True)  # written once, by rank 0
     assert ck["step"] == worker.FIT["steps"]
     assert all(torch.equal(v, ranks[0]["params"][k]) for k, v in ck["model"].items())
+
+
+def test_nonfinite_lr_and_other_config_refused(tmp_path, monkeypatch):
+    kw = dict(steps=4, lr=1e-3, batch_size=8, progress=False)
+    for lr in (float("nan"), float("inf"), 0.0):
+        with pytest.raises(OohmgError, match="lr > 0"):
+            train.fit(small_net(), regression_batch, mse, **{**kw, "lr": lr})
+    ckpt = tmp_path / "run.pt"
+    monkeypatch.setattr(train, "CKPT_EVERY", 2)  # the default interval (the CLI's --ckpt-every)
+
+    def stop_at_3(step, model, logs):
+        if step == 3:
+            raise Stop
+    with pytest.raises(Stop):
+        train.fit(small_net(), regression_batch, mse, ckpt_path=ckpt, config={"hidden": 32, "kl": 0.1},
+                  callback=stop_at_3, log_every=1, **kw)
+    assert torch.load(ckpt, weights_only=True)["step"] == 2
+    # same shapes, another loss weight: resuming would mix two runs
+    with pytest.raises(OohmgError, match=r"config.kl: checkpoint 0.1 vs now 0.2.*delete the checkpoint"):
+        train.fit(small_net(), regression_batch, mse, ckpt_path=ckpt, config={"hidden": 32, "kl": 0.2}, **kw)
