@@ -110,6 +110,9 @@ def run(n_poses: int = 32, repeats: int = 3, frames: int = 60, threads: int | No
         texts = _fresh_texts()
         res["text_to_motion_ms"] = 1000 * _median_seconds(
             lambda: text_to_motion(next(texts), T=frames, generator=g, model=model), repeats)
+        # 30 s at the model's 20 fps, window by window (time linear in the length)
+        res["text_to_motion_30s_ms"] = 1000 * _median_seconds(
+            lambda: text_to_motion(next(texts), T=601, generator=g, model=model), repeats)
         interp = Interpolation()
         res["interpolation_ms"] = 1000 * _median_seconds(lambda: interp.generate_motion(next(texts), frames), repeats)
 

@@ -204,12 +204,9 @@ def cmd_motion(a) -> None:
     # Generate at the model's rate over (at least) the same duration, then resample to the asked rate.
     import math
     model_frames = math.ceil((a.frames - 1) * MODEL_FPS / a.fps - 1e-9) + 1
-    if a.method == "oohmg":
-        from .motion import load_motion_model
-        window = load_motion_model().config.window
-        if model_frames > window:
-            raise OohmgError(f"--frames {a.frames} at {a.fps:g} fps lasts {(a.frames - 1) / a.fps:.2f} s; the motion "
-                             f"model makes at most {(window - 1) / MODEL_FPS:.2f} s ({window} frames at {MODEL_FPS:g} fps)")
+    if model_frames > text2motion.max_frames(MODEL_FPS):
+        raise OohmgError(f"--frames {a.frames} at {a.fps:g} fps lasts {(a.frames - 1) / a.fps:.2f} s; motions last at "
+                         f"most {text2motion.MAX_SECONDS:g} s ({text2motion.max_frames(a.fps)} frames at {a.fps:g} fps)")
     if a.key:
         if a.texts or a.file:
             raise OohmgError("give texts (or --file) or --key, not both")
@@ -392,7 +389,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("texts", nargs="*", metavar="TEXT", help="each text gives one motion (its pose in the middle)")
     s.add_argument("--file", help="one text per line")
     s.add_argument("--key", action="append", metavar="FRAME:TEXT", help="a key pose at a frame (repeatable): one motion")
-    s.add_argument("--frames", type=int, default=60)
+    s.add_argument("--frames", type=int, default=60,
+                   help="frames at --fps (default 60); at most 60 s of motion: 1201 frames at 20 fps, 1801 at 30; "
+                        "past 3 s the model works window by window")
     s.add_argument("--fps", type=float, default=MODEL_FPS)
     s.add_argument("--seed", type=int, default=None,
                    help="sample the motion latent with this seed (default: latent 0, the paper's inference)")

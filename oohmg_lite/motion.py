@@ -445,6 +445,68 @@ class MaskedMotionModel(nn.Module):
         return from_features(self.complete(known, mask, paste_known=paste_known), self.config.fps)
 
 
+def window_starts(T: int, window: int, overlap: int) -> list[int]:
+    """First frames of the windows that cover ``T`` frames: a stride of ``window - overlap``, the last window
+    flush with the end (so it may overlap its neighbour more). ``[0]`` when one window holds everything."""
+    if T <= window:
+        return [0]
+    stride = window - overlap
+    starts = list(range(0, T - window, stride)) + [T - window]
+    return sorted(set(starts))
+
+
+@torch.no_grad()
+def complete_long(model: MaskedMotionModel, known: torch.Tensor, mask: torch.Tensor,
+                  latent: torch.Tensor | None = None, overlap: int = 30,
+                  carry: slice = slice(0, ROOT.stop)) -> torch.Tensor:
+    """Complete a motion of any length window by window: ``known (N, T, 136)``, ``mask (N, T, 136)`` bool ->
+    ``(N, T, 136)``. Time and memory grow linearly with ``T`` (one window of ``config.window`` frames at a
+    time). A deviation of the kit: the paper gives no length (its motions fit one window).
+
+    Each window after the first is conditioned on the frames already made, through the model's own
+    mechanism: its first ``overlap`` frames are given as known entries (``carry``: the body and the root
+    tilt, what training reveals at a key; the prompt's own keys there win), so the window continues the
+    motion instead of starting afresh. Over the overlap the two windows are then cross-faded (smoothstep weights), so
+    that no feature -- the root velocities included, which are never given -- jumps at a border.
+    ``latent (N, latent_dim)``: the same for every window (None: 0, the paper's inference).
+    """
+    N, T, F = known.shape
+    W = model.config.window
+    if not 0 < overlap < W:
+        raise OohmgError(f"overlap must be in [1, {W - 1}], got {overlap}")
+    z = known.new_zeros(N, model.config.latent_dim) if latent is None else latent.to(known)
+
+    def one(k, m):
+        x = model.normalise(k.to(model.feat_mean))
+        return model.denormalise(model.generate(z, x, m.to(x.device))).to(known)
+
+    was = model.training
+    model.eval()
+    try:
+        out = known.new_zeros(N, T, F)
+        made = 0                                   # frames [0, made) are generated
+        for a in window_starts(T, W, overlap):
+            b = min(a + W, T)
+            k, m = known[:, a:b].clone(), mask[:, a:b].clone()
+            o = made - a                           # frames of this window already made
+            if o > 0:
+                given = torch.zeros_like(m)
+                given[:, :o, carry] = True
+                given &= ~m
+                k = torch.where(given, out[:, a:b], k)
+                m = m | given
+            new = one(k, m)
+            if o > 0:
+                w = torch.arange(1, o + 1, dtype=known.dtype) / (o + 1)
+                w = (w * w * (3 - 2 * w))[None, :, None]    # smoothstep: no kink where the fade starts or ends
+                new[:, :o] = (1 - w) * out[:, a:made] + w * new[:, :o]
+            out[:, a:b] = new
+            made = b
+    finally:
+        model.train(was)
+    return out
+
+
 def frame_mask_to_features(frame_mask: torch.Tensor, root: bool = True) -> torch.Tensor:
     """``(..., T)`` bool known frames -> ``(..., T, 136)`` bool: body (and root orientation) entries known."""
     m = torch.zeros(frame_mask.shape + (NUM_FEATURES,), dtype=torch.bool, device=frame_mask.device)

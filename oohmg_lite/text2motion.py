@@ -36,11 +36,12 @@ from typing import Callable, Sequence
 import torch
 
 from .errors import OohmgError
-from .motion import BODY, NUM_FEATURES, ROOT, from_features, to_features
+from .motion import BODY, NUM_FEATURES, ROOT, complete_long, from_features, to_features
 from .prompts import Key, PosePrompt, from_keys, with_initial_pose
 from .skeleton import forward_kinematics
 
 TextToPose = Callable[[list], torch.Tensor]
+MAX_SECONDS = 60.0  # longest motion; past one window (3 s) it is made window by window (motion.complete_long)
 
 
 @dataclass
@@ -97,13 +98,17 @@ def _generator(generator) -> TextToPose:
     return generator
 
 
+def max_frames(fps: float = 20.0) -> int:
+    """The most frames a motion may have at ``fps``: ``MAX_SECONDS`` from the first frame to the last."""
+    return int(round(MAX_SECONDS * float(fps))) + 1
+
+
 def _check_length(T, model) -> int:
     if isinstance(T, bool) or not isinstance(T, int):
         raise OohmgError(f"T (the number of frames) must be an integer, got {T!r}")
-    window = model.config.window
-    if not 2 <= T <= window:
-        raise OohmgError(f"T must be in [2, {window}] (the motion model's window, "
-                         f"{window / model.config.fps:g} s at {model.config.fps:g} fps), got {T}")
+    hi = max_frames(model.config.fps)
+    if not 2 <= T <= hi:
+        raise OohmgError(f"T must be in [2, {hi}] (at most {MAX_SECONDS:g} s at {model.config.fps:g} fps), got {T}")
     return T
 
 
@@ -156,7 +161,10 @@ def prompt_features(prompt: PosePrompt, fps: float = 20.0) -> tuple[torch.Tensor
 
 @torch.no_grad()
 def _complete(model, known: torch.Tensor, mask: torch.Tensor, latent: torch.Tensor | None) -> torch.Tensor:
-    """``(N, T, 136)`` known features and mask -> ``(N, T, 136)``; latent None: 0, the paper's inference."""
+    """``(N, T, 136)`` known features and mask -> ``(N, T, 136)``; latent None: 0, the paper's inference.
+    Longer than one window: ``motion.complete_long``, each window conditioned on the frames already made."""
+    if known.shape[1] > model.config.window:
+        return complete_long(model, known, mask, latent)
     if latent is None:
         return model.complete(known, mask)
     was = model.training
@@ -205,7 +213,7 @@ def generate_motions_from_prompts(prompts: Sequence[PosePrompt], model=None, see
 
 
 def generate_motion(prompt: PosePrompt, model=None, seed: int | None = None) -> Motion:
-    """Complete one ``PosePrompt`` (``T <= model.config.window`` frames) into a :class:`Motion`.
+    """Complete one ``PosePrompt`` (up to ``max_frames()``; past one window, window by window) -> :class:`Motion`.
 
     model: a ``motion.MaskedMotionModel`` (default ``load_motion_model()``). seed: None (default) uses
     latent 0, the paper's inference, so the same prompt always gives the same motion; an integer draws the
@@ -217,10 +225,14 @@ def generate_motion(prompt: PosePrompt, model=None, seed: int | None = None) -> 
 
 
 def text_prompts(texts: Sequence[str], T: int = 60, initial_pose: bool = True,
-                 generator: TextToPose | None = None, fps: float = 20.0) -> list[PosePrompt]:
+                 generator: TextToPose | None = None, fps: float = 20.0, window: int = 60) -> list[PosePrompt]:
     """The paper's prompt for each text: its generated pose at frame ``T // 2`` (``prompts.pose_prompt``)
     and, with ``initial_pose``, the prior's zero-latent pose at frame 0 (``prompts.with_initial_pose``).
-    The generator is called once for all texts."""
+    The generator is called once for all texts.
+
+    Longer than a window (``window``, 60 frames = 3 s; a deviation, the paper's motions fit one): the
+    pose goes in the middle of every window-long stretch (frames 30, 90, 150, ...), so that each 3 s
+    of the motion is the paper's prompt and the text holds all along."""
     texts, _ = _check_texts(texts)
     poses = _generator(generator)(texts)
     if not isinstance(poses, torch.Tensor) or poses.dim() != 3 or poses.shape[0] != len(texts):
@@ -230,9 +242,10 @@ def text_prompts(texts: Sequence[str], T: int = 60, initial_pose: bool = True,
     if initial_pose:
         from .prior import load_prior
         init = load_prior().initial_pose()
+    frames = [T // 2] if T <= window else list(range(window // 2, T, window))
     out = []
     for text, pose in zip(texts, poses):
-        p = PosePrompt(T, {T // 2: Key(pose, "text", text)}, fps)
+        p = PosePrompt(T, {f: Key(pose, "text", text) for f in frames}, fps)
         out.append(with_initial_pose(p, init) if initial_pose else p)
     return out
 
@@ -241,7 +254,8 @@ def text_to_motion(texts, T: int = 60, fps: float = 20.0, initial_pose: bool = T
                    generator: TextToPose | None = None, model=None, seed: int | None = None):
     """Text(s) -> :class:`Motion` (a list of them for a list of texts), the paper's way (Sec. 2.2).
 
-    T: frames, in ``[2, model.config.window]`` (60 = 3 s at 20 fps); fps: must be the model's (20);
+    T: frames, in ``[2, max_frames()]`` (60 = 3 s at 20 fps; up to ``MAX_SECONDS``, window by window);
+    fps: must be the model's (20);
     initial_pose: add the initial pose at frame 0 (default, the paper's choice; Table 3);
     generator: ``list[str] -> (N, 24, 3)`` (default ``load_text2pose().generate``); model: the motion
     model (default ``load_motion_model()``); seed: see :func:`generate_motion`.
@@ -250,7 +264,8 @@ def text_to_motion(texts, T: int = 60, fps: float = 20.0, initial_pose: bool = T
     model = _model(model)
     T = _check_length(T, model)
     fps = _check_fps(fps, model)
-    motions = generate_motions_from_prompts(text_prompts(texts, T, initial_pose, generator, fps), model, seed)
+    prompts = text_prompts(texts, T, initial_pose, generator, fps, model.config.window)
+    motions = generate_motions_from_prompts(prompts, model, seed)
     return motions[0] if single else motions
 
 

@@ -6,7 +6,8 @@ import sys
 from oohmg_lite import bench
 
 EXPECTED = {"render_5views_64px_poses_per_s", "render_5views_224px_poses_per_s", "original_pipeline_poses_per_s",
-            "tpa_poses_per_s", "text_to_pose_ms", "vposer_optimize_ms", "text_to_motion_ms", "interpolation_ms"}
+            "tpa_poses_per_s", "text_to_pose_ms", "vposer_optimize_ms", "text_to_motion_ms", "interpolation_ms",
+            "text_to_motion_30s_ms"}
 
 
 def test_bench_measures_every_stage_with_the_shipped_weights():

@@ -131,7 +131,7 @@ def test_motion_contract_keys_and_export(tmp_path):
     (("retrieve",), ["at least one TEXT"]),
     (("motion", "--key", "60:arms up", "--frames", "60"), ["outside the motion"]),
     (("motion", "--key", "nope"), ["FRAME:TEXT"]),
-    (("motion", "kick", "--frames", "500"), ["at most"]),
+    (("motion", "kick", "--frames", "1202"), ["at most 60 s"]),
     (("motion", "kick", "--bvh", "/nonexistent-dir/x.bvh"), ["cannot write"]),
 ])
 def test_text_commands_bad_input(args, needles):

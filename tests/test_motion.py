@@ -252,3 +252,16 @@ def test_shipped_vae_in_distrib_metric():
     train_real = [s[:60] for s in seqs["train"] if len(s) >= 16]
     e_train = sum(float(vae.reconstruction_error(s)) for s in train_real) / len(train_real)
     assert e_train < e_real           # the small data set is overfitted: train 0.12 vs held out 0.23
+
+
+def test_window_starts_and_complete_long_of_one_window():
+    assert motion.window_starts(60, 60, 30) == [0]
+    assert motion.window_starts(61, 60, 30) == [0, 1]
+    s = motion.window_starts(601, 60, 30)
+    assert s[0] == 0 and s[-1] == 541 and all(0 < b - a <= 30 for a, b in zip(s, s[1:]))
+    m = motion.load_motion_model()
+    x = torch.randn(2, 40, motion.NUM_FEATURES) * 0.1 + m.feat_mean
+    known = motion.frame_mask_to_features(torch.zeros(2, 40, dtype=torch.bool).index_fill_(1, torch.tensor([0, 20, 39]), True))
+    assert torch.allclose(motion.complete_long(m, x, known), m.complete(x, known), atol=1e-6)
+    with pytest.raises(OohmgError, match="overlap"):
+        motion.complete_long(m, x, known, overlap=60)

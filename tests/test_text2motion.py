@@ -173,14 +173,14 @@ def test_bad_input_raises_oohmg_error(model, bank):
         (lambda: t2m.text_to_motion("", generator=g, model=model), "empty"),
         (lambda: t2m.text_to_motion([], generator=g, model=model), "non-empty"),
         (lambda: t2m.text_to_motion([3], generator=g, model=model), "strings"),
-        (lambda: t2m.text_to_motion("arms up", T=1, generator=g, model=model), r"\[2, 60\]"),
-        (lambda: t2m.text_to_motion("arms up", T=61, generator=g, model=model), r"\[2, 60\]"),
+        (lambda: t2m.text_to_motion("arms up", T=1, generator=g, model=model), r"\[2, 1201\]"),
+        (lambda: t2m.text_to_motion("arms up", T=1202, generator=g, model=model), r"\[2, 1201\]"),
         (lambda: t2m.text_to_motion("arms up", T=30.0, generator=g, model=model), "integer"),
         (lambda: t2m.text_to_motion("arms up", fps=30, generator=g, model=model), "20 fps"),
         (lambda: t2m.text_to_motion("arms up", generator=lambda t: torch.zeros(5, 24, 3), model=model), "generator"),
         (lambda: t2m.text_to_motion("arms up", generator=g, model=model, seed=1.5), "seed"),
         (lambda: t2m.generate_motion("arms up", model), "PosePrompt"),
-        (lambda: t2m.generate_motion(PosePrompt(61, {}), model), r"\[2, 60\]"),
+        (lambda: t2m.generate_motion(PosePrompt(1202, {}), model), r"\[2, 1201\]"),
         (lambda: t2m.generate_motion(PosePrompt(30, {}), model), "no key poses"),
     ]
     for fn, match in cases:
@@ -198,3 +198,109 @@ def test_shipped_text_to_pose_end_to_end(model):
         assert torch.equal(m.prompt.keys[30].pose, w)
         assert float(body_error(m.pose[30], w)) < TEXT_KEY_THRESHOLD_M
         assert float(body_error(m.pose[0], m.prompt.keys[0].pose)) < INIT_THRESHOLD_M
+
+
+# ------------------------------------------------------------------------------------------ any length
+def _speed_acc(joints, fps=20.0):
+    """Per-frame mean joint speed (m/s, frames 1..T-1) and acceleration (m/s^2, frames 1..T-2)."""
+    v = (joints[1:] - joints[:-1]).norm(dim=-1).mean(-1) * fps
+    a = (joints[2:] - 2 * joints[1:-1] + joints[:-2]).norm(dim=-1).mean(-1) * fps * fps
+    return v, a
+
+
+@pytest.fixture(scope="module")
+def mocap_range():
+    """Per-frame mean joint speed and acceleration over the 15 mocap clips at 20 fps: the max speed, the
+    max and the mean acceleration (measured: 4.9 m/s, 69 and 11.6 m/s^2)."""
+    from oohmg_lite.skeleton import forward_kinematics
+    vs, acs = [], []
+    for c in data.load_clips():
+        r = data.resample(c, 20.0)
+        v, a = _speed_acc(forward_kinematics(r.pose, r.trans))
+        vs.append(v)
+        acs.append(a)
+    return float(torch.cat(vs).max()), float(torch.cat(acs).max()), float(torch.cat(acs).mean())
+
+
+@pytest.mark.parametrize("keys_from", ["walk", "random"])
+def test_long_motion_keys_anywhere_and_no_seam(model, bank, mocap_range, keys_from):
+    """30 s, body keys every 30 frames (walk frames back and forth, or random mocap poses) and one near the
+    end: every key honoured; at the window seams (where a window starts and where the previous one ends,
+    2 frames either side; the keys sit 15 frames away) joint speed and acceleration stay in the mocap's
+    range and their mean under the mocap's mean (measured at the seams, walk / random: 0.8 / 1.7 m/s,
+    9 / 28 m/s^2 max, 2.7 / 7.3 mean; the key frames themselves reach 85-145 m/s^2, the model's own snap
+    to a key, one window or many)."""
+    T = 601
+    frames = list(range(15, T - 10, 30)) + [T - 2]
+    if keys_from == "walk":
+        walk = data.resample(data.load_clip("walk"), 20.0).pose
+        i, d, idx = 0, 4, []
+        for _ in frames:
+            idx.append(i)
+            if not 0 <= i + d < len(walk):
+                d = -d
+            i += d
+        poses = walk[idx]
+    else:
+        poses = bank[torch.randint(0, len(bank), (len(frames),), generator=torch.Generator().manual_seed(0))]
+    m = t2m.keys_to_motion([(f, p[1:22]) for f, p in zip(frames, poses)], T=T, model=model, initial_pose=False)
+    assert m.pose.shape == (T, 24, 3) and m.trans.shape == (T, 3) and torch.isfinite(m.trans).all()
+    err = body_error(m.pose[frames], poses)
+    assert float(err.mean()) < KEY_THRESHOLD_M and float(err.max()) < 2 * KEY_THRESHOLD_M
+    v, a = _speed_acc(m.joints())
+    W = model.config.window
+    starts = motion.window_starts(T, W, 30)
+    assert len(starts) == 20
+    seams = sorted({s + d for s in starts[1:] for d in range(-2, 3)} | {s + W + d for s in starts[:-1] for d in range(-2, 3)})
+    seams = [t - 1 for t in seams if 1 <= t < T - 1]
+    vmax, amax, amean = mocap_range
+    assert float(v[seams].max()) < vmax and float(a[seams].max()) < amax
+    assert float(a[seams].mean()) < amean
+    assert float(t2m.pose_variety(m)) > 0.05         # it moves (0.07 walk, 0.2 random): frozen would pass trivially
+
+
+def test_long_text_motion_holds_the_text_and_is_linear(model, bank, monkeypatch):
+    """A text's pose in the middle of every 3-s stretch; windows of at most ``window`` frames, their
+    number linear in the length (time and memory linear)."""
+    calls = []
+    gen = model.generate
+
+    def counting(z, x, known, pad=None):
+        calls.append(x.shape[1])
+        return gen(z, x, known, pad)
+    monkeypatch.setattr(model, "generate", counting)
+    g = FakeGenerator(bank)
+    for T in (300, 1200):
+        calls.clear()
+        m = t2m.text_to_motion("a person squatting down low", T=T, generator=g, model=model)
+        assert len(m) == T and abs(m.duration - (T - 1) / 20) < 1e-9
+        assert sorted(m.prompt.keys) == [0] + list(range(30, T, 60))
+        want = m.prompt.keys[30].pose
+        err = body_error(m.pose[list(range(30, T, 60))], want.expand(len(range(30, T, 60)), 24, 3))
+        assert float(err.max()) < TEXT_KEY_THRESHOLD_M
+        assert max(calls) <= model.config.window
+        assert len(calls) == len(motion.window_starts(T, model.config.window, 30))
+    assert len(calls) <= 4 * (300 // 30) + 1        # 1200 frames: about 4x the windows of 300, not 16x
+
+
+def test_cli_long_motion_and_limit(tmp_path, capsys):
+    """30 s at 30 fps from the CLI with a key near the end; 60 s + one frame is refused in one line,
+    exit 2, nothing written; --help states the limit."""
+    import json
+    from oohmg_lite import cli
+    assert cli.main(["motion", "--key", "0:standing still", "--key", "880:both arms raised", "--frames", "901",
+                     "--fps", "30", "--jsonl"]) == 0
+    o = json.loads(capsys.readouterr().out.splitlines()[0])
+    assert len(o["joints"]) == 901 and o["fps"] == 30
+    bvh = tmp_path / "x.bvh"
+    for args in (["kick", "--frames", "1202"], ["kick", "--frames", "1802", "--fps", "30"], ["kick", "--frames", "1"]):
+        assert cli.main(["motion", *args, "--bvh", str(bvh)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and err.startswith("error:")
+        assert not bvh.exists()
+    assert cli.main(["motion", "kick", "--frames", "1801", "--fps", "30", "--no-initial-pose",
+                     "--method", "interpolation"]) == 0
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        cli.main(["motion", "--help"])
+    assert f"at most {t2m.MAX_SECONDS:g} s" in capsys.readouterr().out.replace("\n", " ").replace("  ", " ")
