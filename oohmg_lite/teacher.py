@@ -14,6 +14,8 @@ behind one interface (``Teacher``):
   like CLIP on renders of the kit's body with automatic captions (``teacher_train.py``). Open-vocabulary
   in the sense the paper needs: any English text maps into the joint space, and the frozen sentence
   encoder places unseen phrasings near the captions it was aligned on.
+* ``"hf:PATH_OR_NAME"`` (e.g. ``"hf:openai/clip-vit-base-patch32"`` or ``"hf:/path/to/folder"``): a real
+  CLIP through ``transformers``, from a local folder or the local hub cache (``teacher_hf.py``).
 * ``"openclip:ARCH/TAG"`` (e.g. ``"openclip:ViT-B-32/openai"``): a real CLIP through ``open_clip``,
   used when that package and the weights are present locally (never downloaded; see
   ``scripts/setup_openclip_venv.sh``).
@@ -434,7 +436,8 @@ _CACHE: dict[str, Teacher] = {}
 
 
 def load_teacher(name: str = "mini", checkpoint: str | os.PathLike | None = None) -> Teacher:
-    """A frozen teacher, cached per name: ``"mini"`` (shipped) or ``"openclip:ARCH/TAG"``.
+    """A frozen teacher, cached per name: ``"mini"`` (shipped), ``"hf:PATH_OR_NAME"`` (a transformers
+    CLIP from a local folder or the local hub cache, ``teacher_hf.py``) or ``"openclip:ARCH/TAG"``.
 
     ``checkpoint`` loads a mini teacher from another file (e.g. one you trained), not cached.
     """
@@ -445,10 +448,13 @@ def load_teacher(name: str = "mini", checkpoint: str | os.PathLike | None = None
     if name not in _CACHE:
         if name == "mini":
             _CACHE[name] = load_mini()
+        elif name.startswith("hf:"):
+            from .teacher_hf import load_hf_clip
+            _CACHE[name] = load_hf_clip(name[len("hf:"):])
         elif name.startswith("openclip:"):
             _CACHE[name] = load_openclip(name[len("openclip:"):])
         else:
-            raise OohmgError(f"unknown teacher {name!r}: use 'mini' or 'openclip:ARCH/TAG'")
+            raise OohmgError(f"unknown teacher {name!r}: use 'mini', 'hf:PATH_OR_NAME' or 'openclip:ARCH/TAG'")
     return _CACHE[name]
 
 
