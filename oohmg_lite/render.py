@@ -33,7 +33,7 @@ import sys
 import numpy as np
 import torch
 
-from .body import Body, load_body
+from .body import SKIN_RGB, Body, load_body
 from .errors import OohmgError
 
 AZIMUTHS = (120.0, 150.0, 180.0, 210.0, 240.0)
@@ -41,6 +41,17 @@ ELEVATION_DEG = 10.0
 CAMERA_DISTANCE = 3.0   # metres from the look-at point
 FRAME_HEIGHT = 2.3      # metres framed vertically at the look-at point
 BACKGROUND = (255, 255, 255)
+# Lighting, shared with the torch backend (render_torch.py): one directional light from the camera's side
+# raised LIGHT_RAISE_DEG above it, an ambient term, and a matte (rough, non-metallic) white material that the
+# vertex colours multiply.
+LIGHT_INTENSITY = 2.6
+LIGHT_RAISE_DEG = 35.0
+AMBIENT = 0.22
+ROUGHNESS = 0.85
+# The colour of the body's left limbs with ``tint_left=True``: a cool blue-grey against the warm wood, so
+# that students can tell left from right in figures. Off by default: the shipped teacher learned from
+# untinted renders.
+LEFT_TINT_RGB = (112, 140, 196)
 _FIT_MARGIN = 0.96      # the farthest vertex stays inside 96% of the half-frame
 _PACKAGES = "libegl1 libgl1 libegl-mesa0 (EGL) or libosmesa6 (OSMesa)"
 
@@ -193,6 +204,12 @@ def look_at_rotation(direction: np.ndarray) -> np.ndarray:
     return np.stack([x, np.cross(z, x), z], 1)
 
 
+def is_left_joint(joint: int) -> bool:
+    """Whether SMPL joint ``joint`` belongs to the body's left limbs (what ``tint_left`` colours)."""
+    from .skeleton import JOINT_NAMES
+    return JOINT_NAMES[int(joint)].startswith("left_")
+
+
 def _pose_matrix(R: np.ndarray, position: np.ndarray) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = R, position
@@ -224,7 +241,8 @@ class Renderer:
 
     image_size: square images of ``image_size`` pixels; body: a ``Body`` (default: ``load_body()``);
     azimuths / elevation_deg: the rig (defaults ``AZIMUTHS``, ``ELEVATION_DEG``); center: put each pose's
-    bounding-box centre on the look-at point (False: look at the rest pose's centre, so ``trans`` shows).
+    bounding-box centre on the look-at point (False: look at the rest pose's centre, so ``trans`` shows);
+    tint_left: colour the vertices of the body's left limbs ``LEFT_TINT_RGB`` (for figures and widgets).
 
     Speed on a CPU (Mesa's llvmpipe): the cost is set by the triangles drawn (5 views x the body's faces)
     and, at larger sizes, the pixels; per-pass overheads are small, so drawing the five views in one
@@ -233,7 +251,8 @@ class Renderer:
 
     def __init__(self, image_size: int = 224, body: Body | None = None, azimuths=AZIMUTHS,
                  elevation_deg: float = ELEVATION_DEG, distance: float = CAMERA_DISTANCE,
-                 frame_height: float = FRAME_HEIGHT, center: bool = True, background=BACKGROUND):
+                 frame_height: float = FRAME_HEIGHT, center: bool = True, background=BACKGROUND,
+                 tint_left: bool = False):
         if not isinstance(image_size, (int, np.integer)) or not 8 <= image_size <= 4096:
             raise OohmgError(f"image_size must be an integer in [8, 4096], got {image_size!r}")
         pyrender = _pyrender()
@@ -249,20 +268,25 @@ class Renderer:
         # shapes read by shading and mirror-symmetric views stay mirror-symmetric.
         self._dirs = [camera_direction(a, self.elevation_deg) for a in self.azimuths]
         self._R = np.stack([look_at_rotation(d) for d in self._dirs])                # (K, 3, 3)
-        self._light = [look_at_rotation(camera_direction(a, self.elevation_deg + 35.0)) for a in self.azimuths]
+        self._light = [look_at_rotation(camera_direction(a, self.elevation_deg + LIGHT_RAISE_DEG))
+                       for a in self.azimuths]
         with torch.no_grad():
             rest = self.body.forward(torch.zeros(24, 3)).vertices.numpy()
         self._rest_centre = (rest.min(0) + rest.max(0)) / 2.0
         self._incidence = _vertex_face_incidence(self.body.faces, self.body.num_vertices)
         self._faces = np.ascontiguousarray(self.body.faces.astype(np.uint32))
         self._colors = self.body.vertex_colors.astype(np.float32) / 255.0
+        if tint_left:
+            skin = (self.body.vertex_colors[:, :3] == SKIN_RGB).all(1)  # the nose keeps its colour
+            left = np.array([is_left_joint(j) for j in range(24)])[self.body.vertex_joint] & skin
+            self._colors[left, :3] = np.array(LEFT_TINT_RGB, np.float32) / 255.0
 
         self._pyrender = pyrender
         bg = np.array([*background, 255], np.float32) / 255.0
-        self.scene = pyrender.Scene(bg_color=bg, ambient_light=np.full(3, 0.22))
+        self.scene = pyrender.Scene(bg_color=bg, ambient_light=np.full(3, AMBIENT))
         self._material = pyrender.MetallicRoughnessMaterial(baseColorFactor=(1.0, 1.0, 1.0, 1.0),
-                                                            metallicFactor=0.0, roughnessFactor=0.85)
-        self._sun = self.scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=2.6))
+                                                            metallicFactor=0.0, roughnessFactor=ROUGHNESS)
+        self._sun = self.scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=LIGHT_INTENSITY))
         self._cam = self.scene.add(pyrender.PerspectiveCamera(yfov=self.yfov, znear=0.05, zfar=100.0))
         self._mesh_node = None
         _offscreen(self.image_size, self.image_size)  # fail here, not at the first render, if no OpenGL
