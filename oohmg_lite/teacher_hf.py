@@ -67,18 +67,15 @@ class ClipPreprocess:
 
     @classmethod
     def from_config(cls, cfg: dict, default_size: int = 224) -> "ClipPreprocess":
-        """From a ``preprocessor_config.json`` dict (old and new spellings of sizes); missing keys -> CLIP's."""
-        def hw(v):
-            if isinstance(v, dict):
-                return (v["height"], v["width"]) if "height" in v else (v["shortest_edge"],) * 2
-            return (int(v), int(v))
-        size = cfg.get("size", default_size)
-        if isinstance(size, dict) and "height" not in size:
-            size = size["shortest_edge"]
-        resize = None if cfg.get("do_resize", True) is False else (hw(size) if isinstance(size, dict) else int(size))
-        crop = hw(cfg.get("crop_size", default_size)) if cfg.get("do_center_crop", True) else None
+        """From a ``preprocessor_config.json`` dict (sizes as ints, the old spelling, or dicts); missing keys
+        are CLIP's defaults, at ``default_size`` (the model's input)."""
+        size, crop = cfg.get("size", default_size), cfg.get("crop_size", default_size)
+        if isinstance(size, dict):
+            size = size.get("shortest_edge") or (size["height"], size["width"])
+        crop = (crop["height"], crop["width"]) if isinstance(crop, dict) else (int(crop), int(crop))
         norm = cfg.get("do_normalize", True)
-        return cls(resize=resize, crop=crop,
+        return cls(resize=size if cfg.get("do_resize", True) else None,
+                   crop=crop if cfg.get("do_center_crop", True) else None,
                    mean=tuple(cfg.get("image_mean", CLIP_MEAN)) if norm else (0.0, 0.0, 0.0),
                    std=tuple(cfg.get("image_std", CLIP_STD)) if norm else (1.0, 1.0, 1.0),
                    rescale=float(cfg.get("rescale_factor", 1 / 255)) if cfg.get("do_rescale", True) else 1.0,
@@ -98,7 +95,8 @@ class ClipPreprocess:
             return x
         if self.resample == "nearest":
             return F.interpolate(x, size=size, mode="nearest")
-        return F.interpolate(x, size=size, mode=self.resample, antialias=True, align_corners=False).round_().clamp_(0, 255)
+        x = F.interpolate(x, size=size, mode=self.resample, antialias=True, align_corners=False)
+        return x.round_().clamp_(0, 255)
 
     def __call__(self, images: torch.Tensor) -> torch.Tensor:
         """uint8 ``(B, H, W, 3)`` -> float ``(B, 3, h, w)``, the model's ``pixel_values``."""
@@ -220,7 +218,8 @@ def load_hf_clip(spec: str, device: str = "auto", cache_dir: str | os.PathLike |
     folder = resolve(spec, cache_dir)
     kind = _read_json(folder / "config.json").get("model_type")
     if kind != "clip":
-        raise OohmgError(f"hf:{spec} is a {kind!r} model ({folder}); hf teachers are CLIP models (model_type 'clip')")
+        raise OohmgError(f"hf:{spec} is a {kind!r} model ({folder}); hf teachers are CLIP models "
+                         f"(model_type 'clip')")
     from transformers import AutoTokenizer, CLIPModel
     from transformers.utils import logging as hf_logging
     hf_logging.disable_progress_bar()  # the "Loading weights" bar is noise on a CLI's stderr
@@ -287,7 +286,8 @@ def save_tiny_random_clip(folder: str | os.PathLike, seed: int = 0, image_size: 
 # ------------------------------------------------------------------------------------------------
 
 def slug(teacher_name: str) -> str:
-    """A file-name form of a teacher name: ``hf:openai/clip-vit-base-patch32`` -> ``hf_openai_clip-vit-base-patch32_<hash>``."""
+    """A file-name form of a teacher name, unique per name: ``hf:openai/clip-vit-base-patch32`` ->
+    ``hf_openai_clip-vit-base-patch32_a9b2b78f``."""
     readable = re.sub(r"[^A-Za-z0-9.-]+", "_", teacher_name).strip("_")[-60:]
     return f"{readable}_{hashlib.sha256(teacher_name.encode()).hexdigest()[:8]}"
 

@@ -143,7 +143,8 @@ def test_preprocessing_is_clips(folder, teacher, hw):
     # the comparison can fail: a plain square resize without CLIP's crop is far off
     naive = F.interpolate(torch.from_numpy(images).permute(0, 3, 1, 2).float() / 255, size=(32, 32),
                           mode="bilinear", antialias=True)
-    naive = (naive - torch.tensor(teacher_hf.CLIP_MEAN).view(1, 3, 1, 1)) / torch.tensor(teacher_hf.CLIP_STD).view(1, 3, 1, 1)
+    mean, std = (torch.tensor(v).view(1, 3, 1, 1) for v in (teacher_hf.CLIP_MEAN, teacher_hf.CLIP_STD))
+    naive = (naive - mean) / std
     assert (naive - ref).abs().mean() > 0.2  # 0.5-1.0 measured; the kit's is under 2e-3
 
 
@@ -213,6 +214,28 @@ def test_original_pipeline_and_bank(teacher, small_bank, monkeypatch, tmp_path):
     assert teacher_hf.teacher_bank("mini").teacher == "mini"
 
 
+def test_rebuild_bank_resumes(teacher, small_bank, monkeypatch, tmp_path):
+    """An interrupted rebuild keeps its finished chunks and renders only the rest when run again."""
+    bank, _ = small_bank
+    sub = Bank(bank.poses[:16], bank.features[:16], bank.labels[:16])
+    calls, real = [], teacher.original_pipeline
+
+    def interrupted(poses, **kw):
+        calls.append(len(poses))
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(poses, **kw)
+
+    monkeypatch.setattr(teacher, "original_pipeline", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        teacher_hf.rebuild_bank(teacher, tmp_path / "b.npz", bank=sub, chunk=8)
+    assert (tmp_path / "b.partial.npz").exists() and not (tmp_path / "b.npz").exists()
+    calls.clear()
+    done = teacher_hf.rebuild_bank(teacher, tmp_path / "b.npz", bank=sub, chunk=8)
+    assert calls == [8] and not (tmp_path / "b.partial.npz").exists()
+    assert torch.allclose(done.features, bank.features[:16], atol=1e-5)
+
+
 def test_two_step_tpa_distillation_then_generator_and_metric(teacher, small_bank, tmp_path, one_thread):
     from oohmg_lite import metrics, tpa
     from oohmg_lite.text2pose import Text2PoseConfig, train_text2pose
@@ -243,9 +266,10 @@ def test_cli_errors(teacher, monkeypatch, tmp_path, capsys):
     from oohmg_lite.cli import main
 
     monkeypatch.setenv("OOHMG_BANK_DIR", str(tmp_path))
+    name = teacher.name
     for args, needle in ((["retrieve", "--teacher", "hf:/no/such/clip", "arms up"], "does not exist"),
-                         (["retrieve", "--teacher", teacher.name, "arms up"], f"train tpa --teacher {teacher.name}"),
-                         (["train", "prior", "--teacher", teacher.name], "--teacher works with `train tpa`")):
+                         (["retrieve", "--teacher", name, "arms up"], f"train tpa --teacher {name}"),
+                         (["train", "prior", "--teacher", name], "--teacher works with `train tpa`")):
         assert main(args) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and needle in err[0], err
