@@ -121,9 +121,18 @@ class Solids:
         self.left = torch.tensor([is_left_joint(r[0]) and r[-1] == body_module.SKIN_RGB for r in rows])
         # Radius of a bounding sphere around each end, in metres (canonical radius x the largest stretch).
         stretch = np.linalg.svd(M, compute_uv=False).max(1)
-        self.bound = torch.from_numpy(np.maximum(r0, r1) * stretch).float()
         self.scale = torch.from_numpy(stretch).float()  # metres per canonical unit, for soft edges
         self.num = P
+        # For culling only, long solids are cut into pieces about as long as they are thick, each bounded
+        # by the spheres at its two ends: diagonal limbs then cover far fewer pixels than their one box.
+        cuts = np.clip(np.ceil(L / (2 * np.maximum(r0, r1))), 1, 4).astype(int)
+        self.piece_solid = torch.from_numpy(np.repeat(np.arange(P), cuts))
+        a = np.concatenate([np.arange(c) / c for c in cuts])
+        b = np.concatenate([np.arange(1, c + 1) / c for c in cuts])
+        self.piece_span = torch.from_numpy(np.stack([a, b], 1)).float()                # (Q, 2) of L
+        q = self.piece_solid.numpy()
+        rmax = np.maximum(r0[q] + (r1[q] - r0[q]) * a, r0[q] + (r1[q] - r0[q]) * b)
+        self.piece_bound = torch.from_numpy(rmax * stretch[q]).float()
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -240,13 +249,13 @@ class TorchRenderer:
         Q = sol.M_inv.to(dev) @ Gp.transpose(-1, -2)                                   # world -> canonical
         o = torch.einsum("npij,nkpj->nkpi", Q, eye[:, :, None] - origin[:, None])      # (N, K, P, 3)
         B = torch.einsum("npij,kjl->nkpil", Q, R)                                      # camera -> canonical
-        # Projected bounding box of each solid: its two end spheres, through the pinhole.
-        axis = torch.nn.functional.pad(sol.L.to(dev)[:, None], (2, 0))                     # (P, 3)
-        far_end = origin + torch.einsum("npij,pj->npi", Gp @ sol.M.to(dev), axis)
-        ends = torch.stack([origin, far_end], 2)                                         # (N, P, 2, 3)
-        ce = torch.einsum("nkpei,kij->nkpej", ends[:, None] - eye[:, :, None, None], R)  # (N, K, P, 2, 3)
+        # Projected bounding box of each culling piece (see Solids): its two end spheres, through the pinhole.
+        q = sol.piece_solid.to(dev)
+        axis = torch.nn.functional.pad((sol.L.to(dev)[q, None] * sol.piece_span.to(dev))[..., None], (2, 0))
+        ends = origin[:, q, None] + torch.einsum("nqij,qej->nqei", (Gp @ sol.M.to(dev))[:, q], axis)
+        ce = torch.einsum("nkqei,kij->nkqej", ends[:, None] - eye[:, :, None, None], R)  # (N, K, Q, 2, 3)
         depth = (-ce[..., 2]).clamp(min=1e-3)
-        rad = sol.bound.to(dev)[:, None]
+        rad = sol.piece_bound.to(dev)[:, None]
         f = self.image_size / (2 * tan)
         px = f * ce[..., 0] / depth + self.image_size / 2
         py = self.image_size / 2 - f * ce[..., 1] / depth
@@ -254,59 +263,52 @@ class TorchRenderer:
         box = torch.stack([(px - pr).amin(-1), (py - pr).amin(-1), (px + pr).amax(-1), (py + pr).amax(-1)], -1)
         return dict(o=o, B=B, Q=Q, eye=eye, box=box, Gp=Gp)
 
-    def _windows(self, box, margin: float = 0.0):
-        """Per solid, the window ``(width, height)`` in pixels that holds its box in every pose and view,
-        and each box's top-left pixel ``(N, K, P)``, kept inside the image."""
-        S = self.image_size
-        lo = (box[..., :2] - margin).floor()
-        size = (box[..., 2:] + margin).ceil() - lo + 1                                  # (N, K, P, 2)
-        wins = size.amax((0, 1)).clamp(max=S).long().tolist()                          # one sync per call
-        wins_t = torch.tensor(wins, device=box.device)
-        start = torch.minimum(lo.clamp(min=0).long(), S - wins_t)
-        return wins, start
+    def _pairs(self, geo, margin: float = 0.25):
+        """Every (pose, view, solid, pixel) whose pixel meets a projected box of the solid, flattened:
+        ``inst (T,)`` the index into ``(N, K, P)``, ``x, y (T,)`` the pixel. Only these rays are cast (a
+        pixel in two boxes of one solid is cast twice, which the z-buffer does not mind)."""
+        S, box = self.image_size, geo["box"]
+        lo = (box[..., :2] - margin).floor().clamp(0, S - 1)
+        hi = (box[..., 2:] + margin).floor().clamp(0, S - 1)
+        wh = (hi - lo + 1).long().reshape(-1, 2)
+        counts = wh[:, 0] * wh[:, 1]
+        inst = torch.repeat_interleave(torch.arange(len(counts), device=box.device), counts)
+        local = torch.arange(len(inst), device=box.device) - (counts.cumsum(0) - counts)[inst]
+        w = wh[inst, 0]
+        row = local // w
+        lo = lo.reshape(-1, 2).long()[inst]
+        Qn = box.shape[2]
+        inst = inst // Qn * self.solids.num + self.solids.piece_solid.to(box.device)[inst % Qn]
+        return inst, lo[:, 0] + local - row * w, lo[:, 1] + row
 
-    def _rays(self, geo, p, start, win):
-        """Canonical ray directions of solid p's window: 3 tensors ``(N, K, h, w, R)``."""
-        S, tan = self.image_size, self._tan
-        dev = start.device
-        w, h = win
-        offs = self._sample_offsets.to(dev)
-        step = 2 * tan / S
-        y0 = start[:, :, p, 1].float()
-        x0 = start[:, :, p, 0].float()
-        hx = step * (torch.arange(w, device=dev, dtype=torch.float32)[:, None] + offs[:, 0])   # (w, R)
-        hy = step * (torch.arange(h, device=dev, dtype=torch.float32)[:, None] + offs[:, 1])   # (h, R)
-        X0 = x0 * step - tan                                                              # (N, K)
-        Y0 = tan - y0 * step
-        B = geo["B"][:, :, p]                                                             # (N, K, 3, 3)
-        out = []
-        for i in range(3):
-            base = B[..., i, 0] * X0 + B[..., i, 1] * Y0 - B[..., i, 2]                   # (N, K)
-            out.append(base[..., None, None, None] + B[..., i, 0, None, None, None] * hx
-                       - B[..., i, 1, None, None, None] * hy[:, None, :])
-        return out
+    def _ray_dirs(self, geo, inst, x, y, offsets):
+        """Canonical directions ``3 x (T, R)`` of the rays through pixels ``(x, y)`` at sample
+        ``offsets (R, 2)``: camera direction ``(X tan', Y tan', -1)`` mapped by the pair's ``B``."""
+        step, tan = 2 * self._tan / self.image_size, self._tan
+        X = (x[:, None] + offsets[:, 0]) * step - tan
+        Y = tan - (y[:, None] + offsets[:, 1]) * step
+        B = geo["B"].reshape(-1, 9)[inst]
+        return [B[:, 3 * i, None] * X + B[:, 3 * i + 1, None] * Y - B[:, 3 * i + 2, None] for i in range(3)]
 
     # -- the fast, exact mode ----------------------------------------------------------------------------
     def _zbuffer(self, geo, N):
         """``(N * K * S * S, R)`` int64 keys of the nearest solid on each ray: the depth's float bits, then
         the solid's index, then the ray's (``_MISS`` where no solid is hit)."""
-        S, Rn, K, sol = self.image_size, self._sample_offsets.shape[0], len(self.azimuths), self.solids
-        dev = geo["o"].device
-        keys = torch.full((N * K * S * S * Rn,), _MISS, dtype=torch.int64, device=dev)
-        wins, start = self._windows(geo["box"])
-        nk = torch.arange(N * K, device=dev).reshape(N, K, 1, 1, 1) * (S * S * Rn)
-        ray = torch.arange(Rn, device=dev)
-        for p, (w, h) in enumerate(wins):
-            d = self._rays(geo, p, start, (w, h))
-            o = [geo["o"][:, :, p, i, None, None, None] for i in range(3)]
-            dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
-            t = _cone_entry(o, d, dd, sol.r0[p].item(), sol.r1[p].item(), sol.L[p].item(), sol.sin[p].item())
-            key = (t.view(torch.int32).long() << (_PRIM_BITS + 2)) | (p << 2) | ray
-            key = torch.where(torch.isfinite(t), key, _MISS)
-            rows = start[:, :, p, 1, None, None, None] + torch.arange(h, device=dev)[:, None, None]
-            cols = start[:, :, p, 0, None, None, None] + torch.arange(w, device=dev)[:, None]
-            idx = nk + (rows * S + cols) * Rn + ray
-            keys.scatter_reduce_(0, idx.reshape(-1), key.reshape(-1), "amin")
+        S, K, sol = self.image_size, len(self.azimuths), self.solids
+        offs = self._sample_offsets.to(geo["o"].device)
+        Rn, Pn = len(offs), sol.num
+        inst, x, y = self._pairs(geo)
+        p = inst % Pn
+        d = self._ray_dirs(geo, inst, x, y, offs)
+        o = geo["o"].reshape(-1, 3)[inst].T[..., None]
+        prm = torch.stack([sol.r0, sol.r1, sol.L, sol.sin]).to(o)[:, p, None]
+        t = _cone_entry(o, d, d[0] * d[0] + d[1] * d[1] + d[2] * d[2], *prm)
+        ray = torch.arange(Rn, device=o.device)
+        key = (t.view(torch.int32).long() << (_PRIM_BITS + 2)) | (p[:, None] << 2) | ray
+        key = torch.where(torch.isfinite(t), key, _MISS)
+        idx = ((inst // Pn) * (S * S) + y * S + x)[:, None] * Rn + ray
+        keys = torch.full((N * K * S * S * Rn,), _MISS, dtype=torch.int64, device=o.device)
+        keys.scatter_reduce_(0, idx.reshape(-1), key.reshape(-1), "amin")
         return keys.reshape(-1, Rn)
 
     def _shade(self, n, v, k, rgb):

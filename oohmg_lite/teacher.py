@@ -121,28 +121,41 @@ class Teacher:
         return F.normalize(torch.cat(feats).reshape(n, v, -1).mean(1), dim=-1)
 
     @torch.no_grad()
-    def original_pipeline(self, poses, batch_size: int = 64) -> torch.Tensor:
+    def original_pipeline(self, poses, batch_size: int | None = None, renderer: str = "pyrender") -> torch.Tensor:
         """AvatarCLIP's pipeline: ``(N, 24, 3)`` axis-angle -> body -> 5 views at ``image_size`` -> image
-        encoder -> mean feature ``(N, D)``. Rendering dominates the cost (see ``render.py``)."""
+        encoder -> mean feature ``(N, D)``. Rendering dominates the cost (see ``render.py``).
+
+        renderer: ``"pyrender"`` (OpenGL, the default: the shipped bank and TPA were made with it) or
+        ``"torch"`` (``render_torch.py``: the mannequin ray-cast in torch, batched, many times faster; its
+        features agree with pyrender's at cosine >= 0.98, ``tests/test_render_torch.py``). batch_size:
+        poses per render call (default 64 for pyrender, 256 for torch)."""
         poses = torch.as_tensor(poses, dtype=torch.float32)
         if poses.ndim != 3 or poses.shape[1:] != (24, 3):
             raise OohmgError(f"poses must have shape (N, 24, 3), got {tuple(poses.shape)}")
-        renderer = _renderer(self.image_size)
-        out = [self.encode_images(renderer.render(poses[s:s + batch_size]))
+        batch_size = batch_size or (256 if renderer == "torch" else 64)
+        draw = _renderer(self.image_size, renderer)
+        out = [self.encode_images(draw.render(poses[s:s + batch_size]))
                for s in _batches(len(poses), batch_size, f"{self.name}: original pipeline",
                                  long=2 * batch_size)]
         return torch.cat(out)
 
 
-_RENDERERS: dict[int, object] = {}
+_RENDERERS: dict[tuple[str, int], object] = {}
+RENDERERS = ("pyrender", "torch")
 
 
-def _renderer(size: int):
-    from .render import Renderer  # needs OpenGL: imported only when a pose is rendered
-
-    if size not in _RENDERERS:
-        _RENDERERS[size] = Renderer(size)
-    return _RENDERERS[size]
+def _renderer(size: int, backend: str = "pyrender"):
+    """One cached renderer per (backend, image size)."""
+    if backend not in RENDERERS:
+        raise OohmgError(f"unknown renderer {backend!r}: choose one of {RENDERERS}")
+    if (backend, size) not in _RENDERERS:
+        if backend == "torch":
+            from .render_torch import TorchRenderer
+            _RENDERERS[backend, size] = TorchRenderer(size)
+        else:
+            from .render import Renderer  # needs OpenGL: imported only when a pose is rendered
+            _RENDERERS[backend, size] = Renderer(size)
+    return _RENDERERS[backend, size]
 
 
 # ------------------------------------------------------------------------------------------------
