@@ -19,22 +19,58 @@ class _Parser(argparse.ArgumentParser):
         raise OohmgError(f"{self.prog}: {message} (see --help)")
 
 
+def _write(text: str) -> None:
+    """Print to stdout; a failing stdout (a full disk) is the user's one-line error, not a traceback."""
+    try:
+        sys.stdout.write(text)
+    except BrokenPipeError:
+        raise
+    except OSError as e:
+        raise OohmgError(f"cannot write the output: {e.strerror or e}") from None
+
+
+def _flush() -> None:
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:
+        raise
+    except OSError as e:
+        raise OohmgError(f"cannot write the output: {e.strerror or e}") from None
+
+
 def _emit(obj: dict) -> None:
-    sys.stdout.write(json.dumps(obj, separators=(",", ":")) + "\n")
+    _write(json.dumps(obj, separators=(",", ":")) + "\n")
+
+
+def _seed(text: str) -> int:
+    """argparse type of --seed: an integer in [0, 2**63)."""
+    try:
+        seed = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if not 0 <= seed < 2**63:
+        raise argparse.ArgumentTypeError(f"{text} is outside [0, 2**63)")
+    return seed
 
 
 def _round(t, nd=4):
     return [[round(float(v), nd) for v in row] for row in t] if t.dim() == 2 else [_round(x, nd) for x in t]
 
 
-def _check_writable(path: str) -> Path:
+def _check_writable(path: str | Path, suffix: str | None = None) -> Path:
+    """``path`` as a Path, once a file can really be created beside it (before any work is done).
+
+    Permission bits say nothing for root or on /proc, so this creates and deletes a temporary in the
+    target's folder. ``suffix``: the file name must end in it (``.png``), as the file's format is fixed.
+    """
+    from .assets import temporary_beside
     p = Path(path)
+    if suffix and not p.name.lower().endswith(suffix):
+        raise OohmgError(f"{p}: the file name must end in {suffix}")
     parent = p.parent if str(p.parent) else Path(".")
     if not parent.is_dir():
         raise OohmgError(f"cannot write {p}: directory {parent} does not exist")
-    import os
-    if not os.access(parent, os.W_OK):
-        raise OohmgError(f"cannot write {p}: directory {parent} is not writable")
+    temporary_beside(p).unlink()  # raises "cannot write P: ..." when the folder refuses, or P is a directory
     return p
 
 
@@ -43,7 +79,9 @@ def _check_writable(path: str) -> Path:
 def cmd_clip(a) -> None:
     from . import data, skeleton
     if a.list:
-        print("\n".join(data.list_clips()))
+        if a.name:
+            raise OohmgError("clip: give a clip NAME or --list, not both")
+        _write("\n".join(data.list_clips()) + "\n")
         return
     if not a.name:
         raise OohmgError("clip: give a clip NAME or --list")
@@ -61,35 +99,59 @@ def _clip_frame(name: str, frame: int):
 
 def cmd_render(a) -> None:
     from . import render, viz
-    out = _check_writable(a.out)
+    from .assets import StagedFiles
+    out = _check_writable(a.out, ".png")
     clip, f = _clip_frame(a.clip, a.frame)
     images = render.Renderer(image_size=a.size).render(clip.pose[f:f + 1], clip.trans[f:f + 1] * 0)
-    viz.save_image(render.contact_sheet(images[0]), out)
+    with StagedFiles() as files:
+        viz.save_image(render.contact_sheet(images[0]), files.stage(out))
     print(f"wrote {out} (5 views of {clip.name} frame {f}, azimuths {list(render.AZIMUTHS)})", file=sys.stderr)
 
 
 def cmd_demo(a) -> None:
     from . import render, viz
-    png, gif = _check_writable(a.png), _check_writable(a.gif)
     from . import data
+    from .assets import StagedFiles
+    png, gif = _check_writable(a.png, ".png"), _check_writable(a.gif, ".gif")
     f = a.frame if a.frame is not None else len(data.load_clip(a.clip)) // 2
     clip, f = _clip_frame(a.clip, f)
     images = render.Renderer(image_size=a.size).render(clip.pose[f:f + 1])
-    viz.save_image(render.contact_sheet(images[0]), png)
-    viz.animate_gif(clip, gif, stride=max(1, round(clip.fps / 15)), mesh=True)
+    with StagedFiles() as files:  # both or neither
+        viz.save_image(render.contact_sheet(images[0]), files.stage(png))
+        viz.animate_gif(clip, files.stage(gif), stride=max(1, round(clip.fps / 15)), mesh=True)
     print(f"wrote {png} and {gif}", file=sys.stderr)
 
 
 # --- texts in, poses out (retrieve, pose) ------------------------------------------------------------
 
+BATCH = 64  # texts encoded at a time: a long --file prints its first results at once, in bounded memory
+
+
+def _clean_texts(texts: list[str]) -> list[str]:
+    """Texts as typed, less a byte-order mark; an invalid byte or a text of only invisible characters
+    (zero-width spaces, direction marks) is refused, then the teacher's rules apply."""
+    import unicodedata
+    from .teacher import check_texts
+    out = []
+    for i, t in enumerate(texts):
+        t = t.strip().lstrip("\ufeff").strip()
+        try:
+            t.encode("utf-8")  # the command line hands undecodable bytes over as lone surrogates
+        except UnicodeEncodeError as e:
+            raise OohmgError(f"text {i + 1} is not valid UTF-8 (an invalid byte at character {e.start + 1})") from None
+        if t and all(c.isspace() or unicodedata.category(c) == "Cf" for c in t):
+            raise OohmgError(f"text {i + 1} has only invisible characters ({ascii(t)})")
+        out.append(t)
+    return check_texts(out)
+
+
 def _read_texts(a) -> list[str]:
     """TEXT... or --file FILE (one text per line; blank lines skipped), validated by the teacher's rules."""
-    from .teacher import check_texts
     if a.file and a.texts:
         raise OohmgError("give texts or --file, not both")
     if a.file:
         try:
-            with open(a.file, encoding="utf-8") as f:
+            with open(a.file, encoding="utf-8-sig") as f:  # -sig: a byte-order mark is not part of line 1
                 texts = [line.strip() for line in f if line.strip()]
         except (OSError, UnicodeDecodeError) as e:
             raise OohmgError(f"cannot read {a.file}: {getattr(e, 'strerror', None) or e}") from None
@@ -99,7 +161,14 @@ def _read_texts(a) -> list[str]:
         texts = a.texts
         if not texts:
             raise OohmgError("give at least one TEXT, or --file FILE")
-    return check_texts(texts)
+    return _clean_texts(texts)
+
+
+def _batches(texts: list[str]):
+    for i in range(0, len(texts), BATCH):
+        if i:
+            _flush()  # the previous batch's lines reach a reader now, not at the end
+        yield texts[i:i + BATCH]
 
 
 def _pose_record(pose) -> dict:
@@ -113,15 +182,17 @@ def _pose_record(pose) -> dict:
 
 
 def cmd_retrieve(a) -> None:
-    from .teacher import load_bank, load_teacher
+    from .teacher import load_teacher
+    from .teacher_hf import teacher_bank
     texts = _read_texts(a)
-    teacher, bank = load_teacher("mini"), load_bank()
-    feats = teacher.encode_text(texts)
-    scores = feats @ bank.features.T
-    best = scores.argmax(-1)
-    for t, i, row in zip(texts, best.tolist(), scores):
-        rec = _pose_record(bank.poses[i])
-        _emit({"text": t, "score": round(float(row[i]), 4), "joint_names": rec["joint_names"], "joints": rec["joints"]})
+    teacher = load_teacher(a.teacher)
+    bank = teacher_bank(a.teacher)  # another teacher's bank: made by `train tpa --teacher NAME`
+    for batch in _batches(texts):
+        scores = teacher.encode_text(batch) @ bank.features.T
+        for t, i, row in zip(batch, scores.argmax(-1).tolist(), scores):
+            rec = _pose_record(bank.poses[i])
+            _emit({"text": t, "score": round(float(row[i]), 4), "joint_names": rec["joint_names"],
+                   "joints": rec["joints"]})
 
 
 POSE_METHODS = ("wordless", "text", "matching", "optimize", "vposer-optimize")
@@ -147,11 +218,15 @@ def pose_generator(method: str):
 
 def cmd_pose(a) -> None:
     import torch
+    if a.seed is not None:
+        raise OohmgError("pose: --seed changes nothing: every pose method is deterministic (the generators map "
+                         "a text to one pose, the optimisers start from the rest pose); leave it out")
     texts = _read_texts(a)
-    torch.manual_seed(a.seed)
-    poses = pose_generator(a.method).generate(texts)
-    for t, p in zip(texts, poses):
-        _emit({"text": t, "method": a.method, **_pose_record(p)})
+    torch.manual_seed(0)
+    gen = pose_generator(a.method)
+    for batch in _batches(texts):
+        for t, p in zip(batch, gen.generate(batch)):
+            _emit({"text": t, "method": a.method, **_pose_record(p)})
 
 
 # --- motion ----------------------------------------------------------------------------------------
@@ -164,10 +239,9 @@ def _parse_keys(keys: list[str], frames: int) -> list[tuple[int, str]]:
     out, seen = [], set()
     for k in keys:
         frame, sep, text = k.partition(":")
-        try:
-            f = int(frame)
-        except ValueError:
-            raise OohmgError(f"--key {k!r}: expected FRAME:TEXT, e.g. --key 30:'arms raised'") from None
+        if not (frame.isascii() and frame.isdigit()):  # int() would also read "1_0" as 10, " 7" and "٣"
+            raise OohmgError(f"--key {k!r}: expected FRAME:TEXT with FRAME digits 0-9, e.g. --key 30:'arms raised'")
+        f = int(frame)
         if not sep or not text.strip():
             raise OohmgError(f"--key {k!r}: the text after the colon is empty")
         if not 0 <= f < frames:
@@ -176,22 +250,18 @@ def _parse_keys(keys: list[str], frames: int) -> list[tuple[int, str]]:
             raise OohmgError(f"--key {k!r}: frame {f} has two keys")
         seen.add(f)
         out.append((f, text.strip()))
-    from .teacher import check_texts
-    check_texts([t for _, t in out])
-    return sorted(out)
+    texts = _clean_texts([t for _, t in out])
+    return sorted((f, t) for (f, _), t in zip(out, texts))
 
 
 def _motion_outputs(a, n: int) -> list[tuple[Path | None, Path | None]]:
     """Where motion i goes: FILE itself for one motion, FILE_0, FILE_1... for several; checked up front."""
-    def paths(arg):
+    def paths(arg, ext):
         if not arg:
             return [None] * n
-        p = _check_writable(arg)
-        return [p] if n == 1 else [p.with_name(f"{p.stem}_{i}{p.suffix}") for i in range(n)]
-    for arg, ext in ((a.bvh, ".bvh"), (a.glb, ".glb")):
-        if arg and not arg.lower().endswith(ext):
-            raise OohmgError(f"{arg}: the file name must end in {ext}")
-    return list(zip(paths(a.bvh), paths(a.glb)))
+        p = _check_writable(arg, ext)
+        return [p] if n == 1 else [_check_writable(p.with_name(f"{p.stem}_{i}{p.suffix}")) for i in range(n)]
+    return list(zip(paths(a.bvh, ".bvh"), paths(a.glb, ".glb")))
 
 
 def cmd_motion(a) -> None:
@@ -216,12 +286,20 @@ def cmd_motion(a) -> None:
         jobs = [{"keys": [{"frame": f, "text": t} for f, t in keys]}]
     else:
         jobs = [{"text": t} for t in _read_texts(a)]
+    if a.method != "oohmg" and (a.seed is not None or a.no_initial_pose):
+        raise OohmgError(f"--seed and --no-initial-pose work with --method oohmg only; {a.method} has no latent "
+                         f"and no initial pose")
     outputs = _motion_outputs(a, len(jobs))
     torch.manual_seed(0)
     if a.method == "oohmg":
         if a.key:
             scale = (model_frames - 1) / max(1, a.frames - 1)
             model_keys = [(round(f * scale), t) for f, t in keys]
+            for (f0, _), (f1, _), (m0, _), (m1, _) in zip(keys, keys[1:], model_keys, model_keys[1:]):
+                if m0 == m1:
+                    raise OohmgError(f"--key frames {f0} and {f1} fall on the same frame of the motion model "
+                                     f"({MODEL_FPS:g} fps); at --fps {a.fps:g} put keys at least "
+                                     f"{math.ceil(a.fps / MODEL_FPS)} frames apart")
             motions = [text2motion.keys_to_motion(model_keys, T=model_frames, initial_pose=not a.no_initial_pose,
                                                   seed=a.seed)]
         else:
@@ -232,17 +310,20 @@ def cmd_motion(a) -> None:
         from . import baselines
         gen = baselines.Interpolation() if a.method == "interpolation" else baselines.MatchingNearestWindow()
         pairs = gen.generate_motions([j["text"] for j in jobs], T=model_frames)
-    for job, (pose, trans), (bvh, glb) in zip(jobs, pairs, outputs):
-        if abs(a.fps - MODEL_FPS) > 1e-9:
-            pose, trans = data.interpolate_frames(pose.float(), trans.float(), torch.arange(len(pose)) / MODEL_FPS,
-                                                  torch.arange(a.frames) / a.fps)
-        pose, trans = pose[:a.frames].float(), trans[:a.frames].float()
-        if bvh:
-            export.write_bvh(bvh, pose, trans, fps=a.fps)
-        if glb:
-            export.write_glb(glb, pose, trans, fps=a.fps)
-        _emit({**job, "method": a.method, "fps": a.fps, "joint_names": skeleton.JOINT_NAMES,
-               "joints": _round(skeleton.forward_kinematics(pose, trans))})
+    from .assets import StagedFiles
+    with StagedFiles() as files:  # every file, or none: renamed into place once all are written and printed
+        for job, (pose, trans), (bvh, glb) in zip(jobs, pairs, outputs):
+            if abs(a.fps - MODEL_FPS) > 1e-9:
+                pose, trans = data.interpolate_frames(pose.float(), trans.float(),
+                                                      torch.arange(len(pose)) / MODEL_FPS, torch.arange(a.frames) / a.fps)
+            pose, trans = pose[:a.frames].float(), trans[:a.frames].float()
+            if bvh:
+                export.write_bvh(files.stage(bvh), pose, trans, fps=a.fps)
+            if glb:
+                export.write_glb(files.stage(glb), pose, trans, fps=a.fps)
+            _emit({**job, "method": a.method, "fps": a.fps, "joint_names": skeleton.JOINT_NAMES,
+                   "joints": _round(skeleton.forward_kinematics(pose, trans))})
+        _flush()
 
 
 # --- train -------------------------------------------------------------------------------------------
@@ -266,9 +347,12 @@ def _default_out(a) -> Path:
     shipped = STAGES[a.stage][4]
     if a.stage in ("t2p", "text2pose") and a.mode not in (None, "random"):
         shipped = f"text2pose/t2p_{a.mode.replace('+', '_')}_lite.pt"
-    if a.config == "lite" and not a.quick and not a.set:
+    if a.config == "lite" and not a.quick and not a.set and not a.teacher:
         return assets_dir() / shipped
     suffix = "_quick" if a.quick else ""
+    if a.teacher:  # another teacher's TPA never replaces the shipped one
+        from .teacher_hf import slug
+        suffix += "_" + slug(a.teacher)
     return REPO_ROOT / "runs" / f"{a.stage}_{a.config}{suffix}.pt"
 
 
@@ -296,31 +380,110 @@ def _override(config, pairs: list[str]):
                 changes[key] = json.loads(value)
         except ValueError:
             raise OohmgError(f"--set {key}: cannot read {value!r} as {type(old).__name__}") from None
+        for v in changes[key] if isinstance(changes[key], (tuple, list)) else [changes[key]]:
+            _check_number(key, v, old[0] if isinstance(old, (tuple, list)) and old else old)
     return dataclasses.replace(config, **changes)
+
+
+def _check_number(key: str, value, preset) -> None:
+    """The numbers a config can take: finite, not negative, fitting a 64-bit seed, and sizes (a field the
+    preset sets to 1 or more: hidden, layers, steps...) at least 1. Counts of extra data (``n_*``) and
+    seeds may be 0."""
+    import math
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return
+    if not math.isfinite(value) or value < 0:
+        raise OohmgError(f"--set {key}={value}: must be a finite number >= 0")
+    if isinstance(value, int) and value >= 2**63:
+        raise OohmgError(f"--set {key}={value}: must be below 2**63")
+    if (isinstance(preset, int) and not isinstance(preset, bool) and preset >= 1 and value < 1
+            and key != "seed" and not key.startswith("n_")):
+        raise OohmgError(f"--set {key}={value}: must be at least 1")
+
+
+def _stage_config(a, mod):
+    """The stage's --config preset (its quick() variant with --quick), then the --set overrides."""
+    cls = getattr(mod, STAGES[a.stage][2])
+    config = getattr(cls, a.config)()
+    if a.quick:  # the stage's own quick(): the teacher's derives from the preset, the VAE has its own
+        config = (config.quick() if a.stage == "teacher" else
+                  cls.quick(vae=True) if a.stage == "motion-vae" else cls.quick())
+    return _override(config, a.set) if a.set else config
+
+
+def checkpoint_path(out: Path) -> Path:
+    """Where ``train`` keeps the checkpoint of a run writing ``out``: ``OUT.ckpt`` beside it, until ``out``
+    is written. A rerun of the same command resumes from it (the teacher keeps its own under cache/)."""
+    return out.with_name(out.name + ".ckpt")
+
+
+TEACHER_HELP = "mini (shipped), hf:PATH_OR_NAME (a local transformers CLIP) or openclip:ARCH/TAG"
+
+
+def _train_tpa_for(teacher: str, config, quick: bool, **kwargs):
+    """``train tpa --teacher NAME``: the bank's poses re-encoded by that teacher's original pipeline (built
+    once, into runs/banks/), then TPA distilled from them; its text side is that teacher's text encoder."""
+    import dataclasses
+    from .teacher_hf import teacher_bank
+    from .tpa import TPAConfig, train_tpa
+    from .train import barrier, is_main
+    config = dataclasses.replace(TPAConfig.quick() if quick else config, teacher=teacher)  # quick keeps the teacher
+    if is_main():  # under torchrun rank 0 builds the bank, the others read it
+        teacher_bank(teacher, build=True)
+    barrier()
+    return train_tpa(config, bank=teacher_bank(teacher), **kwargs)
 
 
 def cmd_train(a) -> None:
     import importlib
-    from .assets import assets_dir
-    module, fn, cfg_cls, extra, _ = STAGES[a.stage]
+    from . import train
+    from .assets import assets_dir, remove_stale_temporaries
+    module, fn, _, extra, _ = STAGES[a.stage]
+    given = [f"--{k.replace('_', '-')}" for k in ("mode", "loss", "lambda_l2") if getattr(a, k) is not None]
+    if given and a.stage not in ("t2p", "text2pose"):
+        raise OohmgError(f"{' and '.join(given)}: options of train t2p only, not of train {a.stage}")
+    if a.ckpt_every is not None and a.ckpt_every < 1:
+        raise OohmgError(f"--ckpt-every must be at least 1, got {a.ckpt_every}")
     mod = importlib.import_module(f".{module}", __package__)
-    config = getattr(getattr(mod, cfg_cls), a.config)()
-    if a.set:
-        config = _override(config, a.set)
-    out = _check_writable(a.out) if a.out else _default_out(a)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    config = _stage_config(a, mod)  # --quick keeps the --set overrides
+    if a.teacher and a.stage != "tpa":
+        raise OohmgError(f"--teacher works with `train tpa` (the {a.stage} stage takes its teacher from TPA or trains one)")
+    out = Path(a.out) if a.out else _default_out(a)
+    if not a.out:
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise OohmgError(f"cannot write {out}: {e.strerror}") from None
+    ckpt = checkpoint_path(out)
+    if train.is_main():
+        for p in (out, ckpt) + ((out.with_name("bank.npz"),) if a.stage == "teacher" else ()):
+            _check_writable(p)            # before any work: a bad path fails now, not at the end
+            remove_stale_temporaries(p)   # what a killed run was writing
     kwargs = dict(extra, out=out)
     if a.stage != "teacher":  # the teacher records itself (weights and bank) when it writes into assets/
         kwargs["register"] = out.resolve().is_relative_to(assets_dir().resolve())
+        kwargs["ckpt_path"] = ckpt
+    if a.ckpt_every is not None:
+        train.CKPT_EVERY = a.ckpt_every
     if a.stage in ("t2p", "text2pose"):
         kwargs.update({k: v for k, v in (("mode", a.mode), ("loss", a.loss), ("lambda_l2", a.lambda_l2)) if v is not None})
     from .train import cleanup, init_distributed, is_main
     init_distributed()            # no-op unless launched by torchrun
-    try:
-        getattr(mod, fn)(config, quick=a.quick, **kwargs)
+    try:  # quick=False: --quick is in config already, under the --set overrides
+        if a.stage == "tpa" and (a.teacher or config.teacher) != "mini":
+            _train_tpa_for(a.teacher or config.teacher, config, quick=False, **kwargs)
+        else:
+            getattr(mod, fn)(config, quick=False, **kwargs)
+    except (ValueError, RuntimeError, ZeroDivisionError, IndexError, AssertionError) as e:
+        if not a.set:  # without overrides it is a bug: keep the traceback
+            raise
+        why = (str(e).strip().splitlines() or [type(e).__name__])[0][:200]
+        raise OohmgError(f"training with --set {', '.join(a.set)} failed ({type(e).__name__}: {why}); "
+                         f"check those values") from None
     finally:
         cleanup()
     if is_main():
+        ckpt.unlink(missing_ok=True)  # out is written: the next run trains afresh
         print(f"wrote {out}", file=sys.stderr)
 
 
@@ -339,11 +502,14 @@ def cmd_bench(a) -> None:
     from . import bench
     if a.poses < 1 or a.repeats < 1:
         raise OohmgError("bench: --poses and --repeats must be at least 1")
+    if a.threads is not None and not 1 <= a.threads <= 1024:
+        raise OohmgError(f"bench: --threads must be at least 1, got {a.threads} (leave it out for torch's default)")
     rep = bench.run(n_poses=a.poses, repeats=a.repeats, threads=a.threads)
-    if a.json:
-        print(json.dumps(rep, indent=2))
-    else:
-        print(bench.format_report(rep))
+    _write((json.dumps(rep, indent=2) if a.json else bench.format_report(rep)) + "\n")
+
+
+FILE_HELP = (f"one text per line, each at most 1000 characters (blank lines skipped); results are printed "
+             f"{BATCH} texts at a time as they are done")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -373,29 +539,31 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("retrieve", help="zero-shot retrieval: the bank pose that best matches each text")
     s.add_argument("texts", nargs="*", metavar="TEXT")
-    s.add_argument("--file", help="one text per line")
+    s.add_argument("--file", help=FILE_HELP)
     s.add_argument("--jsonl", action="store_true", help="one JSON object per text (the default output)")
+    s.add_argument("--teacher", default="mini", metavar="NAME", help=TEACHER_HELP)
     s.set_defaults(fn=cmd_retrieve)
 
     s = sub.add_parser("pose", help="text to pose (default: the wordless generator)")
     s.add_argument("texts", nargs="*", metavar="TEXT")
-    s.add_argument("--file", help="one text per line")
+    s.add_argument("--file", help=FILE_HELP)
     s.add_argument("--method", choices=POSE_METHODS, default="wordless")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=_seed, default=None,
+                   help="refused: every pose method is deterministic, so a seed would change nothing")
     s.add_argument("--jsonl", action="store_true", help="one JSON object per text (the default output)")
     s.set_defaults(fn=cmd_pose)
 
     s = sub.add_parser("motion", help="text to motion: pose prompts completed by the masked motion model")
     s.add_argument("texts", nargs="*", metavar="TEXT", help="each text gives one motion (its pose in the middle)")
-    s.add_argument("--file", help="one text per line")
+    s.add_argument("--file", help=FILE_HELP)
     s.add_argument("--key", action="append", metavar="FRAME:TEXT", help="a key pose at a frame (repeatable): one motion")
     s.add_argument("--frames", type=int, default=60,
                    help="frames at --fps (default 60); at most 60 s of motion: 1201 frames at 20 fps, 1801 at 30; "
                         "past 3 s the model works window by window")
     s.add_argument("--fps", type=float, default=MODEL_FPS)
-    s.add_argument("--seed", type=int, default=None,
-                   help="sample the motion latent with this seed (default: latent 0, the paper's inference)")
-    s.add_argument("--no-initial-pose", action="store_true", help="leave out the prior's initial pose at frame 0")
+    s.add_argument("--seed", type=_seed, default=None,
+                   help="oohmg only: sample the motion latent with this seed (default: latent 0, the paper's inference)")
+    s.add_argument("--no-initial-pose", action="store_true", help="oohmg only: leave out the prior's initial pose at frame 0")
     s.add_argument("--method", choices=MOTION_METHODS, default="oohmg")
     s.add_argument("--jsonl", action="store_true", help="one JSON object per motion (the default output)")
     s.add_argument("--bvh", metavar="FILE", help="also write BVH (FILE_0.bvh, FILE_1.bvh... for several)")
@@ -408,12 +576,17 @@ def build_parser() -> argparse.ArgumentParser:
                                    "train ...` for data-parallel training.")
     s.add_argument("stage", choices=list(STAGES))
     s.add_argument("--config", choices=["lite", "paper"], default="lite")
-    s.add_argument("--quick", action="store_true", help="a smoke run of about a minute")
+    s.add_argument("--quick", action="store_true", help="a smoke run of about a minute (--set applies on top)")
     s.add_argument("--out", help="where to write the weights (default: the stage's own; assets/ for shipped ones)")
     s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config field (repeatable)")
     s.add_argument("--mode", choices=["random", "text", "random+text"], help="t2p: wordless (random) or text features")
     s.add_argument("--loss", choices=["tpa", "score"], help="t2p: L_TPA (contrastive) or Score")
     s.add_argument("--lambda-l2", dest="lambda_l2", type=float, help="t2p: weight of the latent L2 penalty")
+    s.add_argument("--ckpt-every", dest="ckpt_every", type=int, metavar="STEPS",
+                   help="checkpoint interval (default 1000 steps). The checkpoint is OUT.ckpt beside the weights "
+                        "until they are written: rerunning the same command after a crash resumes from it")
+    s.add_argument("--teacher", metavar="NAME", help="tpa: distil from this teacher (" + TEACHER_HELP + "); first "
+                   "re-encodes the bank's poses with it into runs/banks/ (once); writes runs/tpa_CONFIG_NAME.pt")
     s.set_defaults(fn=cmd_train)
 
     s = sub.add_parser("experiment", help="the paper's tables from scratch (Table 1, Table 2's question, Text vs Random, "
@@ -436,12 +609,32 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         args.fn(args)
+        _flush()
     except OohmgError as e:
+        _flush_or_silence()
         print(f"error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
-    except BrokenPipeError:
+    except BrokenPipeError:  # the reader (e.g. `| head`) has had enough
+        _silence_stdout()
         return 0
     return 0
+
+
+def _flush_or_silence() -> None:
+    """Flush what stdout holds; if stdout itself is what failed (a full disk), point it at /dev/null so the
+    interpreter's last flush adds no traceback under the one-line error."""
+    try:
+        sys.stdout.flush()
+    except OSError:
+        _silence_stdout()
+
+
+def _silence_stdout() -> None:
+    import os
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
