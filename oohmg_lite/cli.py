@@ -62,8 +62,9 @@ def _check_writable(path: str | Path, suffix: str | None = None) -> Path:
 
     Permission bits say nothing for root or on /proc, so this creates and deletes a temporary in the
     target's folder. ``suffix``: the file name must end in it (``.png``), as the file's format is fixed.
+    The half-written temporaries of a killed earlier run writing ``path`` are deleted.
     """
-    from .assets import temporary_beside
+    from .assets import remove_stale_temporaries, temporary_beside
     p = Path(path)
     if suffix and not p.name.lower().endswith(suffix):
         raise OohmgError(f"{p}: the file name must end in {suffix}")
@@ -71,6 +72,7 @@ def _check_writable(path: str | Path, suffix: str | None = None) -> Path:
     if not parent.is_dir():
         raise OohmgError(f"cannot write {p}: directory {parent} does not exist")
     temporary_beside(p).unlink()  # raises "cannot write P: ..." when the folder refuses, or P is a directory
+    remove_stale_temporaries(p)
     return p
 
 
@@ -437,13 +439,15 @@ def _train_tpa_for(teacher: str, config, quick: bool, **kwargs):
 def cmd_train(a) -> None:
     import importlib
     from . import train
-    from .assets import assets_dir, remove_stale_temporaries
+    from .assets import assets_dir
     module, fn, _, extra, _ = STAGES[a.stage]
     given = [f"--{k.replace('_', '-')}" for k in ("mode", "loss", "lambda_l2") if getattr(a, k) is not None]
     if given and a.stage not in ("t2p", "text2pose"):
         raise OohmgError(f"{' and '.join(given)}: options of train t2p only, not of train {a.stage}")
     if a.ckpt_every is not None and a.ckpt_every < 1:
         raise OohmgError(f"--ckpt-every must be at least 1, got {a.ckpt_every}")
+    if a.ckpt_every is not None and a.stage == "teacher":
+        raise OohmgError("--ckpt-every: train teacher keeps its own checkpoint (under cache/, every 500 steps)")
     mod = importlib.import_module(f".{module}", __package__)
     config = _stage_config(a, mod)  # --quick keeps the --set overrides
     if a.teacher and a.stage != "tpa":
@@ -455,10 +459,9 @@ def cmd_train(a) -> None:
         except OSError as e:
             raise OohmgError(f"cannot write {out}: {e.strerror}") from None
     ckpt = checkpoint_path(out)
-    if train.is_main():
-        for p in (out, ckpt) + ((out.with_name("bank.npz"),) if a.stage == "teacher" else ()):
-            _check_writable(p)            # before any work: a bad path fails now, not at the end
-            remove_stale_temporaries(p)   # what a killed run was writing
+    if train.is_main():  # before any work: a bad path fails now, not at the end
+        for p in (out, out.with_name("bank.npz")) if a.stage == "teacher" else (out, ckpt):
+            _check_writable(p)
     kwargs = dict(extra, out=out)
     if a.stage != "teacher":  # the teacher records itself (weights and bank) when it writes into assets/
         kwargs["register"] = out.resolve().is_relative_to(assets_dir().resolve())

@@ -167,7 +167,8 @@ def test_motion_outputs_all_or_nothing(tmp_path):
     out = run("motion", "kick", "wave", "--bvh", str(tmp_path / "m.bvh"))
     assert_clean_error(out, "m_1.bvh", "is a directory")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m_1.bvh", "ok.bvh"] and out.stdout == ""
-    # and when everything can be written, everything is
+    # and when everything can be written, everything is; a killed run's half-written file goes
+    (tmp_path / ".n_0.bvh.k1ll3d.tmp").write_text("half")
     out = run("motion", "kick", "wave", "--frames", "20", "--bvh", str(tmp_path / "n.bvh"),
               "--glb", str(tmp_path / "n.glb"))
     assert out.returncode == 0, out.stderr
@@ -205,6 +206,7 @@ def test_demo_and_render_outputs(tmp_path):
     ((b"train", b"prior", b"--quick", b"--set", b"frac_concept=2", b"--out", b"OUT"),     # caught by cmd_train
      ["--set frac_concept=2 failed", "check those values"]),
     ((b"train", b"prior", b"--ckpt-every", b"0"), ["--ckpt-every"]),
+    ((b"train", b"teacher", b"--ckpt-every", b"5"), ["its own checkpoint"]),
     ((b"bench", b"--threads", b"-3"), ["--threads", "-3"]),
     ((b"bench", b"--threads", b"0"), ["--threads", "at least 1"]),
     ((b"pose", b"\xe2\x80\x8b"), ["only invisible characters"]),                   # a zero-width space
