@@ -516,7 +516,9 @@ class StudyWidget:
             size = dict(width=260, height=260)
             if q.kind == "pose":
                 return widgets.PoseViewer(pose, **size)
-            return widgets.MotionPlayer(pose, trans=trans, **size)
+            # the motion's own fps (the study's motions are the model's 20 fps when a bare tensor is given)
+            fps = getattr(q.items[method], "fps", None) or 20.0
+            return widgets.MotionPlayer(pose, trans=trans, fps=fps, **size)
         return self._W.Image(value=_item_image(q, method, self.dpi), format="png")
 
     # -- answering

@@ -7,8 +7,9 @@ any layout. Three rules shape the code:
 - **Update in place.** Changing ``viewer.pose`` recomputes the vertices in Python and assigns the new
   arrays to the *existing* ``BufferAttribute.array`` s; the renderer, scene, geometry and attribute widgets
   are made once, so the browser keeps its WebGL context and the camera the user has orbited to.
-- **Precompute motions.** ``MotionPlayer`` poses every frame once; the ``Play`` widget is ``jslink`` ed to
-  the frame slider, so the clock runs in the browser and each tick only ships one frame's arrays.
+- **Send a motion once.** ``MotionPlayer`` poses every frame once and sends the whole motion to the browser
+  as a three.js animation clip (24 rigid joint groups of the mannequin, a keyframe track each for position
+  and rotation), which the browser plays at the motion's fps while the kernel does other work.
 - **A picture for readers without a front end.** ``_repr_mimebundle_`` carries the widget view *and* a
   static ``image/png`` (``oohmg_lite.viz``) *and* a one-line ``text/plain``, so a notebook read on a code
   host, converted by nbconvert, or checked by nbval still shows the pose or a filmstrip of the motion.
@@ -298,16 +299,106 @@ def _motion_inputs(motion, trans, joints):
     return p, t, None, fps
 
 
+def _quaternions(R: np.ndarray) -> np.ndarray:
+    """``(..., 3, 3)`` rotations -> ``(..., 4)`` unit quaternions ``(x, y, z, w)`` (three.js' order), each
+    on the side of its predecessor along axis -2 (a track interpolating q then -q would spin the long way)."""
+    from scipy.spatial.transform import Rotation
+    q = Rotation.from_matrix(R.reshape(-1, 3, 3).astype(np.float64)).as_quat().reshape(R.shape[:-2] + (4,))
+    if q.ndim >= 3:  # (T, J, 4): flip frame t to the hemisphere of frame t - 1
+        for t in range(1, q.shape[0]):
+            q[t] *= np.where((q[t] * q[t - 1]).sum(-1, keepdims=True) < 0, -1.0, 1.0)
+    return np.ascontiguousarray(q, dtype=np.float32)
+
+
+class _RigidRig:
+    """The mannequin as 24 three.js groups, one per joint, each holding the mesh part that joint carries
+    and the bones to its children, in the joint's own frame. A pose is then 24 world positions and
+    rotations, so a whole motion is 48 keyframe tracks (``(T, 3)`` and ``(T, 4)``) sent once, and the
+    browser's ``AnimationMixer`` plays it with no help from the kernel."""
+
+    def __init__(self, body):
+        from .skeleton import PARENTS, rest_joints
+        J = rest_joints().numpy().astype(np.float32)
+        vj = np.asarray(body.vertex_joint)
+        rest = np.asarray(body.rest_vertices, np.float32)
+        faces = np.asarray(body.faces, np.int64)
+        normals = vertex_normals(rest, faces)
+        colours = np.asarray(body.vertex_colors, np.float32)[:, :3] / 255
+        self.material = three.MeshStandardMaterial(vertexColors="VertexColors", roughness=0.75, metalness=0.0,
+                                                   side="DoubleSide")
+        self.line_material = three.LineBasicMaterial(vertexColors="VertexColors", linewidth=3, depthTest=False)
+        self.groups, self.meshes, self.lines = [], [], []
+        for j in range(NUM_JOINTS):
+            idx = np.flatnonzero(vj == j)
+            children = []
+            if len(idx):
+                remap = np.full(len(rest), -1, np.int64)
+                remap[idx] = np.arange(len(idx))
+                f = remap[faces[(vj[faces] == j).all(1)]]
+                geo = three.BufferGeometry(attributes={
+                    "position": three.BufferAttribute(array=np.ascontiguousarray(rest[idx] - J[j]), normalized=False),
+                    "normal": three.BufferAttribute(array=np.ascontiguousarray(normals[idx]), normalized=False),
+                    "color": three.BufferAttribute(array=np.ascontiguousarray(colours[idx]), normalized=False)},
+                    index=three.BufferAttribute(array=f.astype(np.uint16).reshape(-1), normalized=False))
+                mesh = three.Mesh(geometry=geo, material=self.material, frustumCulled=False)
+                self.meshes.append(mesh)
+                children.append(mesh)
+            kids = [c for c in range(NUM_JOINTS) if PARENTS[c] == j]
+            if kids:  # in the parent's frame a bone is the child's rest offset (forward kinematics)
+                ends = np.zeros((2 * len(kids), 3), np.float32)
+                ends[1::2] = J[kids] - J[j]
+                rgb = np.repeat(np.stack([_BONE_RGB[viz.SIDE[c]] for c in kids]), 2, 0).astype(np.float32)
+                line = three.LineSegments(geometry=three.BufferGeometry(attributes={
+                    "position": three.BufferAttribute(array=ends, normalized=False),
+                    "color": three.BufferAttribute(array=rgb, normalized=False)}),
+                    material=self.line_material, frustumCulled=False)
+                self.lines.append(line)
+                children.append(line)
+            self.groups.append(three.Group(name=f"joint{j}", children=children))
+        self.root = three.Group(name="motion", children=self.groups)
+
+    def set_mode(self, mode: str) -> None:
+        for m in self.meshes:
+            m.visible = mode != "skeleton"
+        for line in self.lines:
+            line.visible = mode != "mesh"
+
+    def pose(self, positions: np.ndarray, quaternions: np.ndarray) -> None:
+        """Show one frame: ``(24, 3)`` world joint positions and ``(24, 4)`` rotations."""
+        for g, p, q in zip(self.groups, positions.tolist(), quaternions.tolist()):
+            g.position, g.quaternion = tuple(p), tuple(q)
+
+    def clip(self, positions: np.ndarray, quaternions: np.ndarray, fps: float) -> three.AnimationClip:
+        """The whole motion, ``(T, 24, 3)`` and ``(T, 24, 4)``, as one clip: keyframes every ``1 / fps`` s."""
+        times = (np.arange(len(positions)) / fps).astype(np.float32)
+        tracks = []
+        for j in range(NUM_JOINTS):
+            tracks.append(three.VectorKeyframeTrack(name=f"joint{j}.position", times=times,
+                                                    values=np.ascontiguousarray(positions[:, j]).reshape(-1)))
+            tracks.append(three.QuaternionKeyframeTrack(name=f"joint{j}.quaternion", times=times,
+                                                        values=np.ascontiguousarray(quaternions[:, j]).reshape(-1)))
+        return three.AnimationClip(name="motion", duration=float(times[-1]), tracks=tracks)
+
+
 class MotionPlayer(W.VBox):
-    """Play a motion on a ``PoseViewer``: a ``Play`` clock jslinked to a frame slider, fps, loop, label.
+    """Play a motion on a ``PoseViewer``: play controls, a frame slider, fps, loop, label.
 
     motion: a ``data.Clip`` (``.pose``, ``.trans``, ``.fps``), a ``(T, 24, 3)`` pose with ``trans``
     ``(T, 3)`` (or a ``(pose, trans)`` pair), or ``joints=`` ``(T, 24, 3)`` world joints (skeleton only).
     ``fps`` defaults to the clip's, else 30. Without ``trans`` the motion is lifted once so that its
     lowest vertex over all frames touches the floor.
 
-    Every frame's vertices, normals and joints are computed once here; moving the slider (the Play
-    widget does it in the browser) only assigns frame t's arrays to the viewer.
+    **Played in the browser** (``browser_playback``, the mannequin's case). The whole motion is sent once,
+    as a three.js ``AnimationClip``: each joint's part of the mannequin is rigid, so a frame is 24 world
+    positions and rotations and the motion 48 keyframe tracks, one keyframe every ``1 / fps`` s. The
+    ``AnimationAction``'s own controls (``play``: play, pause, stop, repeat) run it with the browser's
+    clock at the motion's fps, smoothly and however busy the kernel is. The slider scrubs (each move is a
+    kernel round trip that poses the 24 groups); ``fps`` sets the speed (``timeScale`` = fps / the
+    motion's); ``loop`` repeats or holds the last frame.
+
+    Other bodies (SMPL's skin is not rigid per joint) and ``joints=`` motions are posed from Python: every
+    frame's arrays are computed here and an ipywidgets ``Play`` clock, jslinked to the slider, asks the
+    kernel for each frame (so they stall while the kernel is busy).
     """
 
     def __init__(self, motion=None, fps: float | None = None, body=None, mode: str = "mesh", loop: bool = True,
@@ -317,29 +408,17 @@ class MotionPlayer(W.VBox):
         if not np.isfinite(fps) or fps <= 0:
             raise OohmgError(f"fps must be positive, got {fps}")
         self.fps = fps
+        self.rig = None
+        self._syncing = False
         if joints is not None:  # skeleton only
-            if mode != "skeleton":
-                mode = "skeleton"
+            mode = "skeleton"
             self.viewer = PoseViewer(body=body, mode="skeleton", width=width, height=height)
             low = joints[..., 1].min()
             self.frames_joints = joints - np.array([0, low - 0.02, 0], np.float32) if low < -0.05 else joints
             self.frames_vertices = self.frames_normals = None
         else:
             self.viewer = PoseViewer(body=body, mode=mode, width=width, height=height)
-            b = self.viewer.body
-            vs, js = [], []
-            with torch.no_grad():
-                for a in range(0, len(pose), 256):  # chunks bound the memory of long clips
-                    out = b.forward(torch.from_numpy(pose[a:a + 256]),
-                                    None if trans is None else torch.from_numpy(trans[a:a + 256]))
-                    vs.append(out.vertices.numpy().astype(np.float32))
-                    js.append(out.joints.numpy().astype(np.float32))
-            v, j = np.concatenate(vs), np.concatenate(js)
-            if trans is None:
-                lift = np.array([0, -v[..., 1].min(), 0], np.float32)
-                v, j = v + lift, j + lift
-            self.frames_vertices, self.frames_joints = v, j
-            self.frames_normals = vertex_normals(v, self.viewer.faces)
+            self._pose_frames(pose, trans)
         self.pose, self.trans = pose, trans
         T = len(self.frames_joints)
         self.num_frames = T
@@ -347,24 +426,72 @@ class MotionPlayer(W.VBox):
         self.viewer.look_at((root.max(0) + root.min(0)) / 2,
                             extent=max(1.0, float(np.ptp(root[:, [0, 2]], axis=0).max())))
 
-        self.play = W.Play(value=0, min=0, max=T - 1, step=1, interval=int(round(1000 / fps)),
-                           repeat=bool(loop), show_repeat=False, description="play")
         self.slider = W.IntSlider(value=0, min=0, max=T - 1, step=1, description="frame",
                                   continuous_update=True, readout=False)
-        self._link = W.jslink((self.play, "value"), (self.slider, "value"))  # the clock runs in the browser
         self.fps_control = W.BoundedIntText(value=int(round(fps)), min=1, max=240, description="fps",
                                             layout=W.Layout(width="140px"))
         self.loop_control = W.Checkbox(value=bool(loop), description="loop", indent=False,
                                        layout=W.Layout(width="70px"))
-        self._loop_link = W.jslink((self.loop_control, "value"), (self.play, "repeat"))
         self.label = W.Label()
+        if self.rig is not None:
+            self._browser_clock(mode, loop)
+        else:
+            self.play = W.Play(value=0, min=0, max=T - 1, step=1, interval=int(round(1000 / fps)),
+                               repeat=bool(loop), show_repeat=False, description="play")
+            self._link = W.jslink((self.play, "value"), (self.slider, "value"))  # the clock runs in the browser
+            self._loop_link = W.jslink((self.loop_control, "value"), (self.play, "repeat"))
         self.slider.observe(self._on_frame, names="value")
         self.fps_control.observe(self._on_fps, names="value")
-        self.loop_control.observe(lambda ch: setattr(self.play, "repeat", bool(ch["new"])), names="value")
+        self.loop_control.observe(self._on_loop, names="value")
         controls = W.HBox([self.play, self.slider, self.label])
         options = W.HBox([self.fps_control, self.loop_control])
         super().__init__(children=[self.viewer, controls, options], **kwargs)
         self._show(0)
+
+    @property
+    def browser_playback(self) -> bool:
+        """True when the motion plays in the browser (a three.js animation clip), not frame by frame."""
+        return self.rig is not None
+
+    def _pose_frames(self, pose: np.ndarray, trans) -> None:
+        """Every frame's vertices and joints (and, on the mannequin, its joints' world rotations)."""
+        from .body import Mannequin
+        from .skeleton import forward_kinematics
+        b = self.viewer.body
+        vs, js, rs = [], [], []
+        with torch.no_grad():
+            for a in range(0, len(pose), 256):  # chunks bound the memory of long clips
+                p = torch.from_numpy(pose[a:a + 256])
+                t = None if trans is None else torch.from_numpy(trans[a:a + 256])
+                out = b.forward(p, t)
+                vs.append(out.vertices.numpy().astype(np.float32))
+                js.append(out.joints.numpy().astype(np.float32))
+                rs.append(forward_kinematics(p, t, return_transforms=True)[1].numpy())
+        v, j = np.concatenate(vs), np.concatenate(js)
+        if trans is None:
+            lift = np.array([0, -v[..., 1].min(), 0], np.float32)
+            v, j = v + lift, j + lift
+        self.frames_vertices, self.frames_joints = v, j
+        if isinstance(b, Mannequin):
+            self.frames_normals = None
+            self.frames_quaternions = _quaternions(np.concatenate(rs))
+            self.rig = _RigidRig(b)
+        else:
+            self.frames_normals = vertex_normals(v, self.viewer.faces)
+
+    def _browser_clock(self, mode: str, loop: bool) -> None:
+        """The rig joins the viewer's scene (the viewer's own mesh hides) and the clip its mixer."""
+        v = self.viewer
+        v.mesh.visible = v.skeleton_lines.visible = v.joint_points.visible = False
+        v.scene.children = tuple(v.scene.children) + (self.rig.root,)
+        self.clip = self.rig.clip(self.frames_joints, self.frames_quaternions, self.fps)
+        self.mixer = three.AnimationMixer(rootObject=self.rig.root)
+        self.action = three.AnimationAction(mixer=self.mixer, clip=self.clip, localRoot=self.rig.root,
+                                            loop="LoopRepeat" if loop else "LoopOnce", clampWhenFinished=True)
+        self.play = self.action  # its view: play, pause, stop, repeat
+        self._mode = None
+        self.mode = mode
+        self.action.observe(self._on_action_time, names="time")  # synced back on pause and stop
 
     @property
     def frame(self) -> int:
@@ -378,22 +505,53 @@ class MotionPlayer(W.VBox):
 
     @property
     def mode(self) -> str:
-        return self.viewer.mode
+        return self._mode if self.rig is not None else self.viewer.mode
 
     @mode.setter
     def mode(self, mode: str) -> None:
         if self.frames_vertices is None and mode != "skeleton":
             raise OohmgError("this player was given joints only: mode must be 'skeleton'")
-        self.viewer.mode = mode
+        if self.rig is None:
+            self.viewer.mode = mode
+            return
+        if mode not in MODES:
+            raise OohmgError(f"mode must be one of {MODES}, got {mode!r}")
+        self._mode = mode
+        self.rig.set_mode(mode)
 
     def _on_frame(self, change) -> None:
         self._show(int(change["new"]))
 
     def _on_fps(self, change) -> None:
-        self.play.interval = int(round(1000 / max(1, int(change["new"]))))
+        new = max(1, int(change["new"]))
+        if self.rig is not None:
+            self.action.timeScale = new / self.fps
+        else:
+            self.play.interval = int(round(1000 / new))
+
+    def _on_loop(self, change) -> None:
+        if self.rig is not None:
+            self.action.loop = "LoopRepeat" if change["new"] else "LoopOnce"
+        else:
+            self.play.repeat = bool(change["new"])
+
+    def _on_action_time(self, change) -> None:
+        """Paused or stopped in the browser: the slider and label show where."""
+        t = int(np.clip(round(float(change["new"]) * self.fps), 0, self.num_frames - 1))
+        self._syncing = True
+        try:
+            self.slider.value = t
+        finally:
+            self._syncing = False
 
     def _show(self, t: int) -> None:
-        if self.frames_vertices is None:
+        if self.rig is not None:
+            self.rig.pose(self.frames_joints[t], self.frames_quaternions[t])
+            if not self._syncing:
+                self.action.time = t / self.fps
+            self.viewer._pose = None if self.pose is None else self.pose[t]
+            self.viewer._trans = None if self.trans is None else self.trans[t]
+        elif self.frames_vertices is None:
             self.viewer.set_joints(self.frames_joints[t])
         else:
             self.viewer.show(self.frames_vertices[t], self.frames_joints[t], self.frames_normals[t])

@@ -7,10 +7,11 @@ SwiftShader), runs its cells through JupyterLab's own command registry and reads
 
 1. the ``PoseViewer`` canvas shows the mannequin (pixels of its wood tone);
 2. dragging on the canvas orbits the camera (pixels change, the camera position syncs back to Python);
-3. ``MotionPlayer``'s Play advances the slider (DOM and kernel) and the canvas follows;
+3. ``MotionPlayer``'s Play runs the motion in the browser (the three.js animation's time advances and the
+   canvas follows), also while the kernel is busy in a ``time.sleep``, and a 20 fps motion plays at 20 fps;
 4. ``viewer.pose = arms up`` run in a cell reaches the canvas (the body's pixel box gets taller).
 
-``OOHMG_PROBE_BREAK=pose|player|orbit`` breaks one link inside the probe's kernel (a monkeypatch in the
+``OOHMG_PROBE_BREAK=pose|player|fps|orbit`` breaks one link inside the probe's kernel (a monkeypatch in the
 notebook, widgets.py untouched) to show that the matching check fails. On a failure (or always, with
 ``OOHMG_BROWSER_KEEP=1``) the screenshots, the page, the console errors and the server log are kept under
 ``test-artifacts/browser/<test>/`` and their paths printed.
@@ -38,7 +39,7 @@ HERE = Path(__file__).parent
 PROBE = HERE / "browser" / "widgets_probe.ipynb"
 ARTEFACTS = HERE.parent / "test-artifacts" / "browser"
 # Cell indices in the probe (0 is the markdown cell).
-CELL_SETUP, CELL_VIEWER, CELL_PLAYER, CELL_ARMS_UP = 1, 2, 3, 4
+CELL_SETUP, CELL_VIEWER, CELL_PLAYER, CELL_ARMS_UP, CELL_PLAYER20 = 1, 2, 3, 4, 5
 # Console errors that are known and harmless: pythreejs 2.4.2's lights (their default `shadow`) under
 # ipywidgets 8 log this once per light; the lights still shine.
 KNOWN_CONSOLE_ERRORS = [re.compile(r"^Error setting state: t\.on is not a function$")]
@@ -54,6 +55,7 @@ class Probe:
         self.saved: list[Path] = []
         self.viewer = page.locator(".probe-viewer canvas")
         self.player = page.locator(".probe-player canvas")
+        self.player20 = page.locator(".probe-player20 canvas")
 
     def shot(self, locator, name: str) -> np.ndarray:
         """Screenshot of one element (what the compositor shows: no WebGL readback needed), as RGB."""
@@ -131,10 +133,11 @@ def probe(tmp_path_factory):
                 page.goto(server.lab_url(PROBE.name))
                 lab.wait_notebook(page, timeout_s=90)
                 t_page = time.time() - t0
-                for i in (CELL_SETUP, CELL_VIEWER, CELL_PLAYER):
+                for i in (CELL_SETUP, CELL_VIEWER, CELL_PLAYER, CELL_PLAYER20):
                     lab.run_cell(page, i)
                 p.viewer.wait_for(state="visible", timeout=30_000)
                 p.player.wait_for(state="visible", timeout=30_000)
+                p.player20.wait_for(state="visible", timeout=30_000)
                 p.initial_viewer = p.settle(p.viewer, "viewer-initial", until=_has_body)
                 p.initial_player = p.settle(p.player, "player-initial", until=_has_body)
             except Exception:
@@ -236,31 +239,73 @@ def test_drag_orbits_the_camera(probe):
     _check(probe, "drag_orbits", check)
 
 
+def _frames_per_second(a: dict, b: dict) -> float:
+    """Motion frames (keyframes) shown per second of the page clock between two readings (one wrap of the
+    loop allowed)."""
+    dt = b["time"] - a["time"]
+    if dt < 0:
+        dt += a["duration"]
+    return dt / a["keyframe_dt"] / ((b["now"] - a["now"]) / 1000)
+
+
 def test_play_advances_frames(probe):
     def check():
         page = probe.page
-        handle = page.locator(".probe-player .widget-slider .noUi-handle")
-        frame0 = float(handle.get_attribute("aria-valuenow"))
-        assert frame0 == 0 and lab.kernel_eval(page, "player.frame") == "0"
+        assert lab.kernel_eval(page, "player.frame") == "0"
+        mid = ast.literal_eval(lab.kernel_eval(page, "player.action.model_id"))
+        assert lab.animation_state(page, mid)["running"] is False
         page.locator(".probe-player .widget-play button").first.click()  # the play button
-        seen, changes = set(), []
-        t0 = time.time()
-        while time.time() - t0 < 3 and len(seen) < 5:  # the clock runs in the browser: read the DOM often
-            page.wait_for_timeout(100)
-            seen.add(float(handle.get_attribute("aria-valuenow")))
+        a = lab.animation_state(page, mid)
+        changes = []
         t0 = time.time()
         while time.time() - t0 < 8 and len(changes) < 3:  # SwiftShader: a screenshot takes ~0.5-2 s here
             img = probe.shot(probe.player, "player-playing")
             changes.append(lab.changed_fraction(probe.initial_player, img))
             if max(changes) > 0.01:
                 break
-        kernel_frame = int(lab.kernel_eval(page, "player.frame"))
-        page.locator(".probe-player .widget-play button").nth(1).click()  # stop
-        assert max(seen) > 0 and len(seen) >= 3, f"the slider did not advance while playing: values {sorted(seen)}"
-        assert kernel_frame > 0, "the kernel never saw a frame change (player.frame stayed 0)"
+        b = lab.animation_state(page, mid)
+        page.locator(".probe-player .widget-play button").nth(1).click()  # pause: the time syncs back
+        assert a["running"] and b["tracks"] == 48, f"the animation did not start: {a}, {b}"
+        assert b["time"] != a["time"], f"the animation's time did not advance while playing: {a} -> {b}"
         assert max(changes) > 0.01, \
             f"the canvas did not follow the frames: at most {max(changes):.2%} of its pixels changed"
+        deadline = time.time() + 5
+        while int(lab.kernel_eval(page, "player.frame")) == 0 and time.time() < deadline:
+            page.wait_for_timeout(200)
+        assert int(lab.kernel_eval(page, "player.frame")) > 0, "pausing did not bring the frame back to Python"
     _check(probe, "play_advances", check)
+
+
+def test_plays_while_the_kernel_is_busy_at_the_motions_fps(probe):
+    """A 20 fps motion: its clip's keyframes are 1/20 s apart and the browser shows 20 frames a second
+    (within 10 %), while the kernel sleeps; the canvas keeps changing meanwhile."""
+    def check():
+        page = probe.page
+        mid = ast.literal_eval(lab.kernel_eval(page, "player20.action.model_id"))
+        assert lab.kernel_eval(page, "player20.fps") == "20.0"
+        page.locator(".probe-player20 .widget-play button").first.click()
+        page.wait_for_timeout(300)
+        lab.start_busy_kernel(page, 8)
+        page.wait_for_timeout(300)
+        assert lab.kernel_status(page) == "busy"
+        a = lab.animation_state(page, mid)
+        shot_a = probe.shot(probe.player20, "player20-busy-a")
+        page.wait_for_timeout(2500)
+        b = lab.animation_state(page, mid)
+        shot_b = probe.shot(probe.player20, "player20-busy-b")
+        busy = lab.kernel_status(page)
+        page.locator(".probe-player20 .widget-play button").nth(1).click()
+        assert busy == "busy", "the kernel finished its sleep before the second reading"
+        assert abs(a["keyframe_dt"] - 1 / 20) < 1e-4, f"keyframes {a['keyframe_dt']:.4f} s apart, not 1/20 s"
+        fps = _frames_per_second(a, b)
+        print(f"\n[browser] 20 fps motion played at {fps:.1f} frames/s while the kernel slept")
+        assert 18 <= fps <= 22, f"the 20 fps motion played at {fps:.1f} frames/s"
+        changed = lab.changed_fraction(shot_a, shot_b)
+        assert changed > 0.01, f"the canvas changed only {changed:.2%} while the kernel was busy"
+        deadline = time.time() + 15
+        while lab.kernel_status(page) != "idle" and time.time() < deadline:
+            page.wait_for_timeout(250)
+    _check(probe, "plays_while_busy", check)
 
 
 def test_python_pose_reaches_the_canvas(probe):

@@ -274,6 +274,7 @@ def test_widget_3d_view_builds_viewers(tmp_path):
     w.next_button.click()
     views = [card.children[1] for card in w.items_box.children]
     assert len(views) == 4 and all(isinstance(v, widgets.MotionPlayer) for v in views)
+    assert all(v.fps == 20 and v.browser_playback for v in views)  # the motions' own 20 fps, not the player's 30
 
 
 # ---------------------------------------------------------------------------------- build_study & co.

@@ -107,47 +107,83 @@ def test_set_joints(body):
     assert v.mesh.visible
 
 
-def test_motion_player(body):
+def _rig_vertices(mp):
+    """World vertices of what the rig shows now: each group's rotation and position applied to its part."""
+    from scipy.spatial.transform import Rotation
+    out = []
+    for g in mp.rig.groups:
+        R, p = Rotation.from_quat(g.quaternion).as_matrix(), np.array(g.position)
+        out += [c.geometry.attributes["position"].array @ R.T + p for c in g.children
+                if isinstance(c, widgets.three.Mesh)]
+    return np.concatenate(out)
+
+
+def test_motion_player_sends_the_motion_once_as_a_clip(body):
+    """The mannequin's motion goes to the browser as one three.js AnimationClip: 48 tracks (24 joint groups,
+    position and rotation) with a keyframe every 1/fps s that reproduce every frame's mesh."""
+    from scipy.spatial.transform import Rotation
     clip = _clip(20)
     mp = widgets.MotionPlayer(clip, body=body)
-    assert mp.slider.max == 19 and mp.play.max == 19 and mp.fps == 30
-    assert mp.play.interval == 33 and mp.play.repeat
-    link = mp._link
-    assert (link.source[0] is mp.play and link.target[0] is mp.slider) and link.source[1] == "value"
-    attr = mp.viewer.position_attribute
+    assert mp.browser_playback and mp.fps == 30 and mp.slider.max == 19
+    assert mp.play is mp.action and mp.action.clip is mp.clip and mp.action.loop == "LoopRepeat"
+    tracks = {t.name: t for t in mp.clip.tracks}
+    assert len(tracks) == 48 and abs(mp.clip.duration - 19 / 30) < 1e-6
+    times = tracks["joint0.position"].times
+    assert len(times) == 20 and np.allclose(np.diff(times), 1 / 30, atol=1e-6)
+    # the tracks hold the frames: frame 13 rebuilt from them is the body's own mesh at frame 13
+    ref = body.forward(clip.pose[13], clip.trans[13])
+    for j in (0, 7, 16):
+        pos = tracks[f"joint{j}.position"].values.reshape(20, 3)[13]
+        q = tracks[f"joint{j}.quaternion"].values.reshape(20, 4)
+        assert np.allclose(pos, ref.joints[j].numpy(), atol=1e-5)
+        assert (np.sum(q[1:] * q[:-1], -1) > 0).all()           # no sign flips: slerp takes the short way
+        R = Rotation.from_quat(q[13]).as_matrix()
+        assert np.allclose(R, forward_kinematics(clip.pose[13], clip.trans[13], return_transforms=True)[1][j],
+                           atol=1e-5)
+    # the slider scrubs: the groups move to the frame, the action's time follows
     for t in (13, 4, 19):
         mp.slider.value = t
-        ref = body.forward(clip.pose[t], clip.trans[t]).vertices.numpy()
-        assert np.allclose(mp.viewer.position_attribute.array, ref, atol=1e-5)
-        assert mp.viewer.position_attribute is attr
-        assert mp.label.value.startswith(f"{t} / 19")
-    assert not np.allclose(mp.frames_vertices[4], mp.frames_vertices[13])
-    mp.fps_control.value = 10
-    assert mp.play.interval == 100
+        assert np.allclose(_rig_vertices(mp), body.forward(clip.pose[t], clip.trans[t]).vertices.numpy(), atol=1e-5)
+        assert abs(mp.action.time - t / 30) < 1e-9 and mp.label.value.startswith(f"{t} / 19")
+    # the browser's time coming back (pause) moves the slider
+    mp.action.time = 0.3
+    assert mp.frame == 9
+    mp.fps_control.value = 15
+    assert mp.action.timeScale == 0.5
     mp.loop_control.value = False
-    assert mp.play.repeat is False
+    assert mp.action.loop == "LoopOnce" and mp.action.clampWhenFinished
     mp.mode = "skeleton"
-    mp.frame = 7
-    assert np.allclose(mp.viewer.joint_position_attribute.array, forward_kinematics(clip.pose[7], clip.trans[7]),
-                       atol=1e-5)
+    assert not any(m.visible for m in mp.rig.meshes) and all(line.visible for line in mp.rig.lines)
+    assert mp.mode == "skeleton" and not mp.viewer.mesh.visible
     with pytest.raises(OohmgError, match="frame must be in"):
         mp.frame = 20
+    # a motion 10x longer sends 10x the keyframes and not one widget more
+    long = widgets.MotionPlayer(_clip(200), body=body)
+    assert len(long.clip.tracks) == 48 and len(long.clip.tracks[0].times) == 200
+    assert len(long.rig.groups) == len(mp.rig.groups) == 24
 
 
 def test_motion_player_other_inputs(body):
     clip = _clip(6)
     mp = widgets.MotionPlayer(clip.pose, trans=clip.trans, fps=12, body=body, loop=False)
-    assert mp.fps == 12 and mp.play.interval == 83 and not mp.play.repeat and not mp.loop_control.value
+    assert mp.fps == 12 and mp.action.loop == "LoopOnce" and not mp.loop_control.value
+    assert np.allclose(np.diff(mp.clip.tracks[0].times), 1 / 12, atol=1e-6)
     mp2 = widgets.MotionPlayer((clip.pose, clip.trans), body=body)
     assert mp2.fps == 30 and np.allclose(mp2.frames_vertices, mp.frames_vertices)
     # without trans the whole motion is lifted once so that its lowest vertex touches the floor
     mp3 = widgets.MotionPlayer(clip.pose, body=body)
     assert abs(mp3.frames_vertices[..., 1].min()) < 1e-6
+    mp3.frame = 2
+    assert np.allclose(_rig_vertices(mp3), mp3.frames_vertices[2], atol=1e-5)
+    # joints only: no rotations to animate, so Python poses each frame (an ipywidgets Play clock)
     j = clip.joints()
-    mj = widgets.MotionPlayer(joints=j, body=body)
-    assert mj.mode == "skeleton" and mj.slider.max == 5
+    mj = widgets.MotionPlayer(joints=j, body=body, fps=10)
+    assert not mj.browser_playback and mj.mode == "skeleton" and mj.slider.max == 5
+    assert mj.play.interval == 100 and mj._link.source[0] is mj.play
     mj.slider.value = 3
     assert np.allclose(mj.viewer.joint_position_attribute.array, j[3].numpy(), atol=1e-6)
+    mj.fps_control.value = 20
+    assert mj.play.interval == 50
     with pytest.raises(OohmgError, match="joints only"):
         mj.mode = "mesh"
 

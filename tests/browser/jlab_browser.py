@@ -165,6 +165,50 @@ _JS_EVAL = """async (expr) => {
 }"""
 
 
+_JS_BUSY = """(seconds) => {
+  const kernel = window.jupyterapp.shell.currentWidget.sessionContext.session.kernel;
+  kernel.requestExecute({code: 'import time; time.sleep(' + seconds + ')', silent: true, store_history: false});
+  return true;
+}"""
+
+_JS_KERNEL_STATUS = """() => window.jupyterapp.shell.currentWidget.sessionContext.session.kernel.status"""
+
+# The three.js object behind a widget model: the widget manager from any widget output of the notebook
+# (ipywidgets' WidgetRenderer keeps it as `_manager`), then the model's `obj` (pythreejs).
+_JS_ANIMATION = """async (modelId) => {
+  const nb = window.jupyterapp.shell.currentWidget;
+  const stack = [nb.content];
+  let manager = null;
+  while (stack.length && !manager) {
+    const w = stack.pop();
+    if (w._manager && w._manager.promise) { manager = await w._manager.promise; break; }
+    for (const k of ((w.layout && w.layout.widgets) || [])) stack.push(k);
+  }
+  if (!manager) return null;
+  const action = (await manager.get_model(modelId)).obj;
+  const clip = action.getClip();
+  const times = clip.tracks.length ? clip.tracks[0].times : [0, 0];
+  return {time: action.time, running: action.isRunning(), now: performance.now(), duration: clip.duration,
+          tracks: clip.tracks.length, keyframe_dt: times[1] - times[0]};
+}"""
+
+
+def start_busy_kernel(page, seconds: float) -> None:
+    """Make the kernel busy for ``seconds`` (a ``time.sleep`` execute request, not awaited)."""
+    page.evaluate(_JS_BUSY, float(seconds))
+
+
+def kernel_status(page) -> str:
+    return page.evaluate(_JS_KERNEL_STATUS)
+
+
+def animation_state(page, model_id: str) -> dict | None:
+    """What the browser's three.js ``AnimationAction`` of widget ``model_id`` is doing right now: its
+    ``time`` (s), ``running``, ``now`` (page clock, ms), the clip's ``duration``, ``tracks`` and
+    ``keyframe_dt`` (s between keyframes)."""
+    return page.evaluate(_JS_ANIMATION, model_id)
+
+
 def wait_notebook(page, timeout_s: float = 60) -> None:
     page.wait_for_function(_JS_NOTEBOOK, timeout=timeout_s * 1000, polling=200)
 
