@@ -313,7 +313,8 @@ def cmd_motion(a) -> None:
         gen = baselines.Interpolation() if a.method == "interpolation" else baselines.MatchingNearestWindow()
         pairs = gen.generate_motions([j["text"] for j in jobs], T=model_frames)
     from .assets import StagedFiles
-    with StagedFiles() as files:  # every file, or none: renamed into place once all are written and printed
+    records = []
+    with StagedFiles() as files:  # every file and line, or none: files renamed into place once all are written
         for job, (pose, trans), (bvh, glb) in zip(jobs, pairs, outputs):
             if abs(a.fps - MODEL_FPS) > 1e-9:
                 pose, trans = data.interpolate_frames(pose.float(), trans.float(),
@@ -323,8 +324,10 @@ def cmd_motion(a) -> None:
                 export.write_bvh(files.stage(bvh), pose, trans, fps=a.fps)
             if glb:
                 export.write_glb(files.stage(glb), pose, trans, fps=a.fps)
-            _emit({**job, "method": a.method, "fps": a.fps, "joint_names": skeleton.JOINT_NAMES,
-                   "joints": _round(skeleton.forward_kinematics(pose, trans))})
+            records.append({**job, "method": a.method, "fps": a.fps, "joint_names": skeleton.JOINT_NAMES,
+                            "joints": _round(skeleton.forward_kinematics(pose, trans))})
+        for rec in records:
+            _emit(rec)
         _flush()
 
 
@@ -422,14 +425,14 @@ def checkpoint_path(out: Path) -> Path:
 TEACHER_HELP = "mini (shipped), hf:PATH_OR_NAME (a local transformers CLIP) or openclip:ARCH/TAG"
 
 
-def _train_tpa_for(teacher: str, config, quick: bool, **kwargs):
+def _train_tpa_for(teacher: str, config, **kwargs):
     """``train tpa --teacher NAME``: the bank's poses re-encoded by that teacher's original pipeline (built
     once, into runs/banks/), then TPA distilled from them; its text side is that teacher's text encoder."""
     import dataclasses
     from .teacher_hf import teacher_bank
-    from .tpa import TPAConfig, train_tpa
+    from .tpa import train_tpa
     from .train import barrier, is_main
-    config = dataclasses.replace(TPAConfig.quick() if quick else config, teacher=teacher)  # quick keeps the teacher
+    config = dataclasses.replace(config, teacher=teacher)  # saved with TPA: load_tpa takes this text encoder
     if is_main():  # under torchrun rank 0 builds the bank, the others read it
         teacher_bank(teacher, build=True)
     barrier()
@@ -474,7 +477,7 @@ def cmd_train(a) -> None:
     init_distributed()            # no-op unless launched by torchrun
     try:  # quick=False: --quick is in config already, under the --set overrides
         if a.stage == "tpa" and (a.teacher or config.teacher) != "mini":
-            _train_tpa_for(a.teacher or config.teacher, config, quick=False, **kwargs)
+            _train_tpa_for(a.teacher or config.teacher, config, **kwargs)
         else:
             getattr(mod, fn)(config, quick=False, **kwargs)
     except (ValueError, RuntimeError, ZeroDivisionError, IndexError, AssertionError) as e:

@@ -177,6 +177,28 @@ def test_motion_outputs_all_or_nothing(tmp_path):
                                                            "ok.bvh"]
 
 
+def _file_size_limit(n_bytes):
+    """In the child: writing a file past ``n_bytes`` fails with EFBIG (a full disk, for one file)."""
+    def limit():
+        import resource
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (n_bytes, n_bytes))
+    return limit
+
+
+def test_motion_write_failing_halfway_keeps_the_old_files(tmp_path):
+    """Two motions: motion 0's BVH (18 KB) is written, then its GLB (140 KB) fails. The old BVH stays,
+    nothing new appears, not even a JSON line."""
+    bvh = tmp_path / "m.bvh"
+    (tmp_path / "m_0.bvh").write_text("old 0")
+    out = subprocess.run([sys.executable, "-m", "oohmg_lite", "motion", "kick", "wave", "--frames", "20",
+                          "--bvh", str(bvh), "--glb", str(tmp_path / "m.glb")], capture_output=True, text=True,
+                         timeout=300, env=ENV, preexec_fn=_file_size_limit(60_000))
+    assert_clean_error(out, "cannot write", "m_0.glb", "too large")
+    assert out.stdout == "" and (tmp_path / "m_0.bvh").read_text() == "old 0"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m_0.bvh"]
+
+
 def test_demo_and_render_outputs(tmp_path):
     (tmp_path / "g.gif").mkdir()
     png = tmp_path / "demo.png"
@@ -217,6 +239,7 @@ def test_demo_and_render_outputs(tmp_path):
     ((b"motion", b"kick", b"--method", b"interpolation", b"--seed", b"3"), ["--method oohmg only"]),
     ((b"motion", b"kick", b"--method", b"matching-window", b"--no-initial-pose"), ["--method oohmg only"]),
     ((b"clip", b"walk", b"--list"), ["not both"]),
+    ((b"motion", b"kick", b"--method", b"interpolation", b"--frames", b"100000"), ["at most"]),   # was 55 MB
 ])
 def test_mistakes_are_one_line(tmp_path, args, needles):
     args = [str(tmp_path / "o.pt").encode() if a == b"OUT" else a for a in args]
