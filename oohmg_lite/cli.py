@@ -597,7 +597,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("experiment", help="the paper's tables from scratch (Table 1, Table 2's question, Text vs Random, "
                                           "methods); one JSON row per line")
-    s.add_argument("name", choices=["lambda", "text-vs-random", "score-vs-tpa", "methods", "all"])
+    s.add_argument("name", choices=["lambda", "text-vs-random", "score-vs-tpa", "methods", "completion", "all"],
+                   help="completion: the motion model against interpolation on the whole held-out clips, per key "
+                        "gap, with realism statistics next to the mocap's (seconds; --config does not apply)")
     s.add_argument("--config", choices=["quick", "notebook", "lite", "paper"], default="lite")
     s.add_argument("--json", metavar="OUT", help="also write the whole report as JSON")
     s.set_defaults(fn=cmd_experiment)

@@ -13,6 +13,8 @@ print them with :func:`markdown_table` and the CLI can write them as JSON (:func
   TPA checkpoints at different training stages (Sec. 2.5: Score degrades while TPA is unconverged).
 - :func:`methods_table` -- the generator against the Matching / Optimize / VPoserOptimize baselines on
   every text-to-pose metric, with milliseconds per pose.
+- :func:`completion_report` -- the motion model against interpolation on the whole held-out clips: per key
+  gap errors, and realism statistics (acceleration, foot skating, jitter) next to the mocap's. No training.
 
 Sizes come from an :class:`ExperimentConfig`: ``notebook()`` (each table in well under a minute or two
 on two CPU cores: 200-step runs of a small generator), ``lite()`` (the CLI's long version) and
@@ -39,7 +41,7 @@ import torch
 from .assets import REPO_ROOT, atomic_write
 from .errors import OohmgError
 
-EXPERIMENTS = ("lambda", "text-vs-random", "score-vs-tpa", "methods")
+EXPERIMENTS = ("lambda", "text-vs-random", "score-vs-tpa", "methods", "completion")
 PARAPHRASES = REPO_ROOT / "tests" / "data" / "paraphrases.jsonl"
 
 # The supplementary's numbers (BABEL texts, real CLIP ViT; AMASS poses), for side-by-side tables.
@@ -402,6 +404,93 @@ def methods_table(texts: list[str] | None = None, generator=None, config=None, s
 # ----------------------------------------------------------------------------------------------------
 # Printing and the CLI's long version
 
+# ------------------------------------------------------------------------------------ motion completion
+FEET = (10, 11)              # SMPL's left_foot, right_foot (the balls of the feet)
+CONTACT_HEIGHT_M = 0.05      # a foot is on the floor below this height (mocap's feet rest at 0.00-0.03 m)
+
+
+def realism_stats(joints: list[torch.Tensor], fps: float = 20.0) -> dict:
+    """Realism of motions ``[(T_i, 24, 3)]`` world joints, pooled over frames:
+
+    - ``accel_*``: per-frame mean joint acceleration (m/s^2, second differences) -- mean, median, p95, max;
+    - ``foot_skating_m_s``: mean horizontal speed of a foot while it is on the floor (both frames below
+      ``CONTACT_HEIGHT_M``), and ``foot_contact_fraction``, how often a foot is on it;
+    - ``jitter_m_s3``: mean joint jerk (third differences), what high-frequency shaking adds to.
+    """
+    acc, jerk, skate, contact = [], [], [], []
+    for j in joints:
+        j = j.double()
+        if len(j) < 4:
+            continue
+        acc.append((j[2:] - 2 * j[1:-1] + j[:-2]).norm(dim=-1).mean(-1) * fps ** 2)
+        jerk.append((j[3:] - 3 * j[2:-1] + 3 * j[1:-2] - j[:-3]).norm(dim=-1).mean(-1) * fps ** 3)
+        f = j[:, list(FEET)]
+        on = (f[1:, :, 1] < CONTACT_HEIGHT_M) & (f[:-1, :, 1] < CONTACT_HEIGHT_M)
+        v = (f[1:, :, [0, 2]] - f[:-1, :, [0, 2]]).norm(dim=-1) * fps
+        skate.append(v[on])
+        contact.append(on.flatten().double())
+    a, k, sk, c = torch.cat(acc), torch.cat(jerk), torch.cat(skate), torch.cat(contact)
+    return {"accel_mean_m_s2": float(a.mean()), "accel_median_m_s2": float(a.median()),
+            "accel_p95_m_s2": float(a.quantile(0.95)), "accel_max_m_s2": float(a.max()),
+            "foot_skating_m_s": float(sk.mean()) if len(sk) else float("nan"),
+            "foot_contact_fraction": float(c.mean()), "jitter_m_s3": float(k.mean()), "frames": int(len(a) + 2 * len(acc))}
+
+
+def heldout_clips(model=None) -> tuple[list[str], list[torch.Tensor]]:
+    """The motion model's held-out clips (``config.val_clips``) and their mirrors, whole, at its fps:
+    names and ``(T, 136)`` features."""
+    from . import data
+    from .motion import load_motion_model, to_features
+    model = model or load_motion_model()
+    c = model.config
+    names, feats = [], []
+    for clip in data.load_clips(list(c.val_clips)):
+        for cc in (clip, data.mirror_clip(clip)):
+            r = data.resample(cc, c.fps)
+            names.append(cc.name)
+            feats.append(to_features(r.pose, r.trans, c.fps))
+    return names, feats
+
+
+@torch.no_grad()
+def completion_report(model=None, gaps=(5, 10, 20, 30)) -> dict:
+    """The motion model against interpolation on the whole held-out clips and their mirrors (issue 10,
+    supplementary Sec. 1's "pretrained motion generator" as a completer): a key frame every ``gap`` frames
+    and the last, the body (21 joints and root tilt) known there, latent 0; longer clips window by window
+    (``motion.complete_long``). Errors are ``motion.body_error`` (mean per-joint position error of the body
+    without its root, metres) over the frames that are not keys, pooled over clips.
+
+    Returns ``{"rows": [{"gap", "model_m", "interpolation_m", "model_over_interpolation", "frames"}],
+    "realism": {"mocap": ..., "gap<g>": {"model": ..., "interpolation": ...}}, "clips": [...]}``
+    (``realism_stats`` of the world joints; the interpolation also interpolates the root channels).
+    """
+    from .motion import (_interpolate_keys, body_error, complete_long, feature_joints, frame_mask_to_features,
+                         load_motion_model)
+    model = model or load_motion_model()
+    fps = model.config.fps
+    names, clips = heldout_clips(model)
+    rows, realism = [], {"mocap": realism_stats([feature_joints(f, fps) for f in clips], fps)}
+    for g in gaps:
+        err_m, err_i, joints_m, joints_i = [], [], [], []
+        for f in clips:
+            T = len(f)
+            keys = sorted(set(range(0, T, int(g))) | {T - 1})
+            fm = torch.zeros(T, dtype=torch.bool)
+            fm[keys] = True
+            pred = complete_long(model, f[None], frame_mask_to_features(fm[None]))[0]
+            interp = _interpolate_keys(f, keys)
+            err_m.append(body_error(pred, f)[~fm])
+            err_i.append(body_error(interp, f)[~fm])
+            joints_m.append(feature_joints(pred, fps))
+            joints_i.append(feature_joints(interp, fps))
+        m, i = float(torch.cat(err_m).mean()), float(torch.cat(err_i).mean())
+        rows.append({"gap": int(g), "model_m": m, "interpolation_m": i, "model_over_interpolation": m / i,
+                     "frames": int(sum(len(e) for e in err_m))})
+        realism[f"gap{g}"] = {"model": realism_stats(joints_m, fps), "interpolation": realism_stats(joints_i, fps)}
+    return {"rows": rows, "realism": realism, "clips": names,
+            "metric": "mean per-joint body position error (m) at the frames between keys; latent 0"}
+
+
 def markdown_table(rows: list[dict], columns: list[str] | None = None, digits: int = 4) -> str:
     """Rows of plain dicts -> a GitHub markdown table (columns: the union of the rows' keys, in order)."""
     if not rows:
@@ -433,6 +522,13 @@ def run_experiment(name: str, config="lite", out: str | Path | None = None, prog
     c = _config(config)
     fns = {"lambda": lambda: lambda_l2_table(config=c), "text-vs-random": lambda: text_vs_random(config=c),
            "score-vs-tpa": lambda: score_vs_tpa(config=c), "methods": lambda: methods_table(config=c)}
+    extra = {}
+
+    def completion():
+        rep = completion_report()
+        extra["completion"] = {"realism": rep["realism"], "clips": rep["clips"], "metric": rep["metric"]}
+        return rep["rows"]
+    fns["completion"] = completion
     clock = time.time()
     rows, seconds = {}, {}
     for n in names:
@@ -448,6 +544,10 @@ def run_experiment(name: str, config="lite", out: str | Path | None = None, prog
               "command": f"python -m oohmg_lite experiment {name} --config {preset}"
                          + (f" --json {out}" if out is not None else ""),
               "torch_threads": c.threads, "torch": torch.__version__}
+    if name == "completion":
+        result.update(extra["completion"])
+    elif extra:
+        result["completion"] = extra["completion"]
     if out is not None:
         text = json.dumps(result, indent=1) + "\n"
         atomic_write(Path(out), lambda tmp: Path(tmp).write_text(text))

@@ -109,3 +109,42 @@ def test_run_experiment_writes_json(tmp_path):
     assert saved["command"].startswith("python -m oohmg_lite experiment lambda")
     with pytest.raises(OohmgError):
         ex.run_experiment("table9", "quick")
+
+
+# ---------------------------------------------------------------------------------- motion completion
+def test_realism_stats_on_known_motions():
+    """A rigid body gliding at 1 m/s with its feet on the floor: no acceleration, no jitter, skating 1 m/s;
+    the same lifted 0.5 m: never in contact."""
+    from oohmg_lite.skeleton import forward_kinematics
+    T = 20
+    trans = torch.zeros(T, 3)
+    trans[:, 0] = torch.arange(T) / 20.0
+    j = forward_kinematics(torch.zeros(T, 24, 3), trans)
+    j[..., 1] -= j[..., 1].min()                           # the lowest joint on the floor
+    s = ex.realism_stats([j], fps=20.0)
+    assert s["accel_max_m_s2"] < 1e-3 and s["jitter_m_s3"] < 0.1   # float32 rounding only
+    assert abs(s["foot_skating_m_s"] - 1.0) < 1e-4 and s["foot_contact_fraction"] == 1.0
+    up = j.clone()
+    up[..., 1] += 0.5
+    assert ex.realism_stats([up])["foot_contact_fraction"] == 0.0
+
+
+def test_completion_report_on_the_held_out_clips(tmp_path):
+    """Measured with the shipped lite motion model (metres, gaps 5/10/20/30): model 0.089/0.127/0.158/0.168,
+    interpolation 0.037/0.074/0.116/0.142 -- the model loses at every gap (notebook 04 says why)."""
+    rep = ex.run_experiment("completion", out=tmp_path / "c.json", progress=False)
+    rows = {r["gap"]: r for r in rep["rows"]}
+    assert sorted(rows) == [5, 10, 20, 30]
+    assert len(rep["clips"]) == 6 and {"dance_b", "getup_faceup", "spinkick"} <= set(rep["clips"])
+    interp = [rows[g]["interpolation_m"] for g in (5, 10, 20, 30)]
+    assert interp == sorted(interp) and 0.02 < interp[0] < 0.06 and 0.1 < interp[-1] < 0.2
+    for r in rows.values():
+        assert abs(r["model_over_interpolation"] - r["model_m"] / r["interpolation_m"]) < 1e-9
+        assert 0 < r["model_m"] < 0.2 and r["frames"] > 200
+    mocap = rep["realism"]["mocap"]
+    assert 8 < mocap["accel_mean_m_s2"] < 14 and 0.2 < mocap["foot_skating_m_s"] < 0.6
+    for g in (5, 10, 20, 30):
+        assert set(rep["realism"][f"gap{g}"]) == {"model", "interpolation"}
+    saved = json.loads((tmp_path / "c.json").read_text())
+    assert saved["rows"] == rep["rows"] and saved["realism"]["mocap"] == mocap
+    assert saved["command"].startswith("python -m oohmg_lite experiment completion")
