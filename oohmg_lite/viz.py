@@ -167,6 +167,26 @@ def decimate(body, max_faces: int = 2000):
     return result
 
 
+def tint_left(body, cluster: np.ndarray, colours, strength: float = 0.5) -> np.ndarray:
+    """``(C, 3)`` cluster colours (``decimate``'s; ``None``: the mannequin's tone) with every part that follows
+    a joint of the body's **left** side blended towards ``LEFT_COLOUR`` by ``strength``, so that left and right
+    limbs can be told apart on a one-colour body. Uses ``body.vertex_joint`` (the mannequin's); a body
+    without it (SMPL's mesh) is returned untinted."""
+    n = int(cluster.max()) + 1
+    base = (np.tile(np.array(SKIN_RGB, np.float64) / 255, (n, 1)) if colours is None
+            else np.asarray(colours, dtype=np.float64).copy())
+    part = getattr(body, "vertex_joint", None)
+    if part is None:
+        return base
+    left_joint = np.array([s == "left" for s in SIDE])
+    share = np.bincount(cluster, weights=left_joint[np.asarray(part, dtype=np.int64)].astype(np.float64),
+                        minlength=n) / np.bincount(cluster, minlength=n)
+    blue = np.array([int(LEFT_COLOUR[i:i + 2], 16) / 255 for i in (1, 3, 5)])
+    mask = share > 0.5
+    base[mask] = (1 - strength) * base[mask] + strength * blue
+    return base
+
+
 def cluster_vertices(verts: np.ndarray, cluster: np.ndarray) -> np.ndarray:
     """``(V, k)`` -> ``(C, k)`` mean of each cluster (``decimate``'s merged vertices)."""
     n = int(cluster.max()) + 1
@@ -342,13 +362,14 @@ def _draw_ground(ax, view: str, ground: float, centre=(0.0, 0.0, 0.0), half: flo
 
 def pose_grid(joints=None, titles=None, ncols: int | None = None, view: str = "front", mesh: bool = False,
               *, poses=None, trans=None, body=None, skeleton: bool | None = None, max_faces: int = 2000,
-              panel_size: float = 2.4, legend: bool = True) -> Figure:
+              panel_size: float = 2.4, legend: bool = True, left_tint: bool = False) -> Figure:
     """A grid of poses, one per panel, all at the same scale.
 
     joints: ``(N, 24, 3)`` or a list of ``(24, 3)``; or give ``poses`` ``(N, 24, 3)`` axis-angle (and
     ``trans`` ``(N, 3)``) to pose the body. ``mesh=True`` draws the body mesh (needs ``poses``), decimated
     to ``max_faces`` triangles; ``skeleton`` (default: without a mesh) draws the bones.
-    ``view``: ``"front"``, ``"side"``, ``"top"`` or ``"3d"``.
+    ``view``: ``"front"``, ``"side"``, ``"top"`` or ``"3d"``. ``left_tint``: the mesh's left limbs tinted
+    blue (``tint_left``), as the skeleton's left bones are.
     """
     view = _check_view(view)
     if (joints is None) == (poses is None):
@@ -359,6 +380,8 @@ def pose_grid(joints=None, titles=None, ncols: int | None = None, view: str = "f
         if mesh:
             body = _load_default_body(body)
             cluster, faces, vcol = decimate(body, max_faces)
+            if left_tint:
+                vcol = tint_left(body, cluster, vcol)
     else:
         if mesh:
             raise OohmgError("mesh=True needs poses (axis-angle), not joints")

@@ -240,3 +240,21 @@ def test_figures_show_themselves_in_a_notebook():
 def base64_png(value):
     import base64
     return base64.b64decode(value) if isinstance(value, str) else value
+
+
+def test_left_tint_colours_the_left_limbs_only():
+    from oohmg_lite.body import load_body
+    body = load_body()
+    cluster, faces, colours = viz.decimate(body, 2000)
+    tinted = viz.tint_left(body, cluster, colours)
+    part = np.zeros(int(cluster.max()) + 1, dtype=np.int64)
+    part[cluster] = body.vertex_joint                      # clusters never mix parts (decimate keys on the part)
+    side = np.array(viz.SIDE)[part]
+    blue = np.array([int(viz.LEFT_COLOUR[i:i + 2], 16) / 255 for i in (1, 3, 5)])
+    moved = np.abs(tinted - colours).sum(1) > 1e-9
+    assert moved[side == "left"].all() and not moved[side != "left"].any()
+    # the left parts are half-way to the legend's blue: bluer than the right parts by a clear margin
+    assert np.abs(tinted[side == "left"] - blue).sum(1).max() < np.abs(colours[side == "left"] - blue).sum(1).min()
+    assert tinted[side == "left", 2].mean() > tinted[side == "right", 2].mean() + 0.1
+    fig = viz.pose_grid(poses=torch.zeros(1, 24, 3), mesh=True, left_tint=True)
+    assert len(fig.axes) == 1
