@@ -237,7 +237,6 @@ def test_demo_and_render_outputs(tmp_path):
      ["--key frames 0 and 1", "3 frames apart"]),
     ((b"pose", b"kick", b"--seed", b"7"), ["--seed changes nothing"]),
     ((b"motion", b"kick", b"--method", b"interpolation", b"--seed", b"3"), ["--method oohmg only"]),
-    ((b"motion", b"kick", b"--method", b"matching-window", b"--no-initial-pose"), ["--method oohmg only"]),
     ((b"clip", b"walk", b"--list"), ["not both"]),
     ((b"motion", b"kick", b"--method", b"interpolation", b"--frames", b"100000"), ["at most"]),   # was 55 MB
 ])
@@ -293,3 +292,15 @@ def test_long_file_streams_in_batches(tmp_path):
     assert [o["text"] for o in lines] == texts
     one = json.loads(run("retrieve", texts[-1]).stdout)
     assert one["score"] == lines[-1]["score"] and np.allclose(one["joints"], lines[-1]["joints"])  # batch-independent
+
+
+def test_help_states_the_limits_and_what_each_flag_does(capsys):
+    def help_of(*cmd):
+        with pytest.raises(SystemExit):
+            cli.main([*cmd, "--help"])
+        return " ".join(capsys.readouterr().out.split())
+    assert "the baselines never add one" in help_of("motion") and "oohmg only" in help_of("motion")
+    assert "every pose method is deterministic" in help_of("pose")
+    for cmd in ("retrieve", "pose", "motion"):
+        assert "at most 1000 characters" in help_of(cmd) and f"{cli.BATCH} texts at a time" in help_of(cmd)
+    assert "rerunning the same command after a crash resumes" in help_of("train", "prior")
