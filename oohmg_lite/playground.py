@@ -323,13 +323,16 @@ class Playground(W.VBox):
 
     # --- what readers without a front end see ------------------------------------------------------
     def static_figure(self):
-        """The last text's poses, one panel per method with its score (``viz.pose_grid``, 3D view)."""
+        """The last text's poses, one panel per method with its score (``viz.pose_grid``, 3D view, left limbs
+        tinted)."""
         if not self.poses:
             return viz.pose_grid(poses=torch.zeros(1, 24, 3), titles=["(no text yet)"], view="3d")
         ms = list(self.poses)
-        return viz.pose_grid(poses=torch.stack([self.poses[m] for m in ms]), view="3d", mesh=True,
-                             titles=[f"{LABELS.get(m, m)}\nscore {self.scores.get(m, float('nan')):.3f}" for m in ms],
-                             panel_size=2.2, legend=False)
+        fig = viz.pose_grid(poses=torch.stack([self.poses[m] for m in ms]), view="3d", mesh=True, left_tint=True,
+                            titles=[f"{LABELS.get(m, m)}\nscore {self.scores.get(m, float('nan')):.3f}" for m in ms],
+                            panel_size=2.2, legend=False)
+        fig.text(0.01, 0.01, "left limbs tinted blue", fontsize=7, color=viz.LEFT_COLOUR)
+        return fig
 
     def png(self, dpi: int = 80) -> bytes:
         return viz.figure_png(self.static_figure(), dpi=dpi)
