@@ -188,14 +188,15 @@ def load_checkpoint(path_or_name: str | os.PathLike, expected_sha256: str | None
 
 @contextlib.contextmanager
 def _manifest_lock():
-    """An exclusive ``flock`` on ``assets/.manifest.lock``: one read-modify-write of the manifest at a time,
-    across processes. (Not on manifest.json itself: each rewrite replaces that file.)"""
-    lock = assets_dir() / ".manifest.lock"
+    """An exclusive ``flock`` on the assets folder itself: one read-modify-write of the manifest at a time,
+    across processes. (Not on manifest.json, which each rewrite replaces; and the folder, unlike a lock
+    file, leaves nothing behind for git to list.)"""
+    folder = assets_dir()
     try:
-        lock.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+        folder.mkdir(parents=True, exist_ok=True)
+        fd = os.open(folder, os.O_RDONLY)
     except OSError as e:
-        raise OohmgError(f"cannot lock the assets manifest ({lock}): {e.strerror}") from None
+        raise OohmgError(f"cannot lock the assets manifest (folder {folder}): {e.strerror}") from None
     try:
         fcntl.flock(fd, fcntl.LOCK_EX)
         yield
