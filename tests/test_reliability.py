@@ -282,8 +282,8 @@ def test_byte_order_mark_is_not_part_of_the_text(tmp_path):
     assert out.returncode == 0 and json.loads(out.stdout)["text"] == "hands on the hips"
 
 
-def test_long_file_streams_in_batches(tmp_path):
-    texts = [f"a person raising the {side} arm {i}" for i in range(cli.BATCH + 6) for side in ["left"]]
+def test_long_file_in_batches_gives_every_line_as_one_at_a_time(tmp_path):
+    texts = [f"a person raising the left arm {i}" for i in range(cli.BATCH + 6)]
     f = tmp_path / "t.txt"
     f.write_text("\n".join(texts))
     out = run("retrieve", "--file", str(f))
