@@ -2,7 +2,9 @@
 
 Every command that prints data prints one JSON object per line (``--jsonl``). Joint positions are metres,
 y up; ``joint_names`` are SMPL's 24 names in order. A user's mistake (unknown name, frame out of range,
-unwritable path, bad text) ends with one line on stderr and exit status 2, and no file written.
+unwritable path, bad text) ends with one line on stderr and exit status 2. Output paths are tried before
+the work, and a command's files are all or nothing (``assets.StagedFiles``): a failure writes no file and
+changes none.
 """
 from __future__ import annotations
 
