@@ -49,6 +49,7 @@ from .render import (AMBIENT, AZIMUTHS, BACKGROUND, CAMERA_DISTANCE, ELEVATION_D
 # OpenGL's standard 4x multisample positions inside a pixel (x right, y down from the pixel's top left).
 SAMPLES_4X = ((0.375, 0.875), (0.875, 0.625), (0.125, 0.375), (0.625, 0.125))
 _LIMB_SECTIONS = inspect.signature(body_module._limb).parameters["sections"].default
+_LIMB_CAP = inspect.signature(body_module._limb).parameters["cap"].default
 _MISS = torch.iinfo(torch.int64).max
 _PRIM_BITS = 5  # solid index in the low bits of a z-buffer key (32 solids at most)
 
@@ -57,8 +58,8 @@ _PRIM_BITS = 5  # solid index in the low bits of a z-buffer key (32 solids at mo
 # The mannequin's solids
 # ---------------------------------------------------------------------------------------------------
 
-def _record_solids(J: np.ndarray) -> list[tuple[int, str, tuple, dict, tuple]]:
-    """``(joint, kind, args, kwargs, rgb)`` of every part of the mannequin: ``body._mannequin_parts`` run
+def _record_solids(J: np.ndarray) -> list[tuple[int, str, tuple, dict, tuple, object]]:
+    """``(joint, kind, args, kwargs, rgb, mesh)`` of every part of the mannequin: ``body._mannequin_parts`` run
     with its two shape builders wrapped so that their arguments are kept. One source of truth for the
     body's shape: the mesh and these solids cannot drift apart."""
     made = {}
@@ -76,7 +77,38 @@ def _record_solids(J: np.ndarray) -> list[tuple[int, str, tuple, dict, tuple]]:
         parts = body_module._mannequin_parts(J)
     finally:
         body_module._limb, body_module._ellipsoid = limb, ellipsoid
-    return [(j, *made[id(mesh)], rgb) for j, mesh, rgb in parts]
+    return [(j, *made[id(mesh)], rgb, mesh) for j, mesh, rgb in parts]
+
+
+def _ring_normals(mesh, M: np.ndarray, p0: np.ndarray, L: float, cap: int) -> np.ndarray:
+    """The shading normals pyrender interpolates on a limb's mesh, as a table ``(2, 2 cap + 2)``: for each
+    ring of the surface of revolution (bottom pole to top pole), its profile parameter ``tau`` (see
+    ``_profile_tau``) and the angle of its vertex normal above the radial direction (canonical frame).
+    The mesh is coarse (``cap`` segments per quarter circle), so these differ from the smooth solid's by
+    up to ~15 degrees; the teacher, trained on pyrender's images, sees that banding."""
+    from .render import _vertex_face_incidence, _vertex_normals
+    v = np.asarray(mesh.vertices, float)
+    n = _vertex_normals(v, mesh.faces, _vertex_face_incidence(mesh.faces, len(v))).astype(float)
+    u = (v - p0) @ np.linalg.inv(M).T
+    nc = n @ M  # normals transform by the inverse transpose of the canonical -> world map
+    rho = np.linalg.norm(u[:, :2], axis=1)
+    radial = np.where(rho[:, None] > 1e-9, u[:, :2] / np.maximum(rho, 1e-9)[:, None], 0.0)
+    phi = np.arctan2(nc[:, 2], (nc[:, :2] * radial).sum(1))
+    tau = _profile_tau(rho, u[:, 2], L, np)
+    nodes = np.linspace(0.0, 1.0, 2 * cap + 2)
+    ring = np.abs(tau[:, None] - nodes).argmin(1)
+    return np.stack([nodes, [phi[ring == i].mean() for i in range(len(nodes))]])
+
+
+def _profile_tau(rho, z, L, xp=torch):
+    """Where a point of a limb lies along its profile, in [0, 1]: the bottom cap's quarter circle (by
+    angle), the straight part (by height), the top cap, with ``2 cap + 2`` rings evenly spaced in it."""
+    half = 0.5 / (1 + 1 / (2 * _LIMB_CAP))  # share of tau per cap: cap segments out of 2 cap + 1
+    seg = half / _LIMB_CAP                     # tau per segment
+    below = (xp.arctan2(z, rho) + math.pi / 2) / (math.pi / 2) * half
+    above = 1 - (math.pi / 2 - xp.arctan2(z - L, rho)) / (math.pi / 2) * half
+    middle = half + seg * z / xp.maximum(L, 1e-9) if xp is np else half + seg * z / L.clamp(min=1e-9)
+    return xp.where(z < 0, below, xp.where(z > L, above, middle))
 
 
 class Solids:
@@ -94,31 +126,35 @@ class Solids:
         if P >= 2 ** _PRIM_BITS:
             raise OohmgError(f"the torch renderer handles at most {2 ** _PRIM_BITS - 1} solids, got {P}")
         M, off, r0, r1, L = np.zeros((P, 3, 3)), np.zeros((P, 3)), np.zeros(P), np.zeros(P), np.zeros(P)
-        for p, (j, kind, args, kw, _) in enumerate(rows):
+        sections = np.zeros(P)
+        profile = np.zeros((P, 2, 2 * _LIMB_CAP + 2))  # (tau, normal angle) at each ring, see _mesh_normal
+        profile[:, 0] = np.linspace(0.0, 1.0, 2 * _LIMB_CAP + 2)
+        for p, (j, kind, args, kw, _, mesh) in enumerate(rows):
             if kind == "limb":
                 a = dict(zip(("p0", "p1", "r0", "r1", "side", "squash"), args), **kw)
                 p0, p1 = np.asarray(a["p0"], float), np.asarray(a["p1"], float)
                 frame = body_module._frame(p1 - p0, np.asarray(a.get("side", (0.0, 0.0, 1.0)), float))
                 M[p] = frame @ np.diag([1.0, a.get("squash", 1.0), 1.0])
-                # The mesh's cross-section is a regular polygon inscribed in the circle; a solid of the
-                # polygon's mean width (perimeter / pi) casts the same silhouette on average.
-                n = a.get("sections", _LIMB_SECTIONS)
-                thin = n * math.sin(math.pi / n) / math.pi
+                sections[p] = a.get("sections", _LIMB_SECTIONS)
                 off[p], L[p] = p0 - J[j], np.linalg.norm(p1 - p0)
-                r0[p], r1[p] = thin * a["r0"], thin * a["r1"]
+                r0[p], r1[p] = a["r0"], a["r1"]
+                profile[p] = _ring_normals(mesh, M[p], p0, L[p], a.get("cap", _LIMB_CAP))
             else:
                 a = dict(zip(("centre", "radii"), args), **kw)
                 M[p] = np.diag(np.asarray(a["radii"], float))
                 off[p], r0[p], r1[p] = np.asarray(a["centre"], float) - J[j], 1.0, 1.0
         self.joint = torch.tensor([r[0] for r in rows])
+        self.profile = torch.from_numpy(profile).float()
+        self.sections = torch.from_numpy(sections).float()  # of each limb's cross-section (0: ellipsoid)
+        self.smooth = torch.from_numpy(L == 0)  # ellipsoids: analytic normals
         self.M = torch.from_numpy(M).float()
         self.M_inv = torch.from_numpy(np.linalg.inv(M)).float()
         self.offset = torch.from_numpy(off).float()
         self.r0, self.r1, self.L = (torch.from_numpy(x).float() for x in (r0, r1, L))
         # Tangent cone of the two spheres: sin of its half-angle (0 for straight capsules and ellipsoids).
         self.sin = torch.from_numpy(np.where(L > 0, (r0 - r1) / np.maximum(L, 1e-9), 0.0)).float()
-        self.rgb = torch.tensor([r[-1] for r in rows], dtype=torch.float32) / 255.0
-        self.left = torch.tensor([is_left_joint(r[0]) and r[-1] == body_module.SKIN_RGB for r in rows])
+        self.rgb = torch.tensor([r[4] for r in rows], dtype=torch.float32) / 255.0
+        self.left = torch.tensor([is_left_joint(r[0]) and r[4] == body_module.SKIN_RGB for r in rows])
         # Radius of a bounding sphere around each end, in metres (canonical radius x the largest stretch).
         stretch = np.linalg.svd(M, compute_uv=False).max(1)
         self.scale = torch.from_numpy(stretch).float()  # metres per canonical unit, for soft edges
@@ -139,11 +175,11 @@ class Solids:
 # Ray versus round cone, in canonical coordinates
 # ---------------------------------------------------------------------------------------------------
 
-def _sphere_entry(od, oo_r2, dd):
-    """Entry parameter of rays ``o + t d`` into a sphere at the origin (``od = o.d``, ``oo_r2 = |o|^2 -
+def _sphere_entry(od, c, dd):
+    """Entry parameter of rays ``o + t d`` into a sphere (``od = (o - centre).d``, ``c = |o - centre|^2 -
     r^2``, ``dd = |d|^2``); ``inf`` where the ray misses."""
-    h = od * od - dd * oo_r2
-    t = (-od - h.clamp(min=0).sqrt()) / dd
+    h = od * od - dd * c
+    t = -(od + h.clamp(min=1e-30).sqrt()) / dd  # clamped above 0: sqrt has no gradient at 0
     return torch.where(h >= 0, t, torch.inf)
 
 
@@ -153,34 +189,60 @@ def _cone_entry(o, d, dd, ra, rb, L, s):
     The surface is sphere A (centre 0, ``ra``), sphere B (centre ``(0, 0, L)``, ``rb``) and the cone tangent
     to both: points with ``rho cos(a) + z sin(a) = ra`` (``s = sin(a)``), between the tangent circles
     ``z = ra s`` and ``z = L + rb s``. The solid is convex, so its entry is the nearest of the three entries.
+    Written for speed: terms that do not depend on the ray are formed on the small per-solid tensors.
     """
     (ox, oy, oz), (dx, dy, dz) = o, d
-    od = ox * dx + oy * dy + oz * dz
-    oo = ox * ox + oy * oy + oz * oz
-    t = torch.minimum(_sphere_entry(od, oo - ra * ra, dd),
-                      _sphere_entry(od - L * dz, oo - 2 * L * oz + L * L - rb * rb, dd))
+    oxy = ox * ox + oy * oy
+    od_xy = ox * dx + oy * dy
+    od = od_xy + oz * dz
+    dz2 = dz * dz
+    t = torch.minimum(_sphere_entry(od, oxy + oz * oz - ra * ra, dd),
+                      _sphere_entry(od - L * dz, oxy + (oz - L) ** 2 - rb * rb, dd))
+    # The cone: a t^2 + 2 b t + c = 0 with cos^2 = 1 - s^2.
     c2 = 1.0 - s * s
     q = ra - s * oz
-    a = c2 * (dd - dz * dz) - s * s * dz * dz
-    b = c2 * (ox * dx + oy * dy) + s * dz * q
-    c = c2 * (ox * ox + oy * oy) - q * q
-    h = b * b - a * c
-    root = h.clamp(min=0).sqrt()
-    tc = (-b - root * a.sign()) / a  # the smaller root: where the ray enters the (double) cone
+    a = c2 * dd - dz2
+    b = c2 * od_xy + (s * q) * dz
+    h = b * b - a * (c2 * oxy - q * q)
+    tc = -(b + h.clamp(min=1e-30).sqrt()) / a  # the nearer root; a < 0 (a ray along the axis) enters by a cap
     z = oz + tc * dz
     ok = (h >= 0) & (z >= ra * s) & (z <= L + rb * s)
-    t = torch.where(ok, torch.minimum(t, tc), t)
-    return t
+    return torch.where(ok, torch.minimum(t, tc), t)
 
 
 def _cone_normal(u, ra, rb, L, s):
     """Outward unit normal (canonical) at points ``u (..., 3)`` on a round cone's surface."""
-    rho = u[..., :2].norm(dim=-1)
-    c = (1.0 - s * s).clamp(min=1e-12).sqrt()
-    zc = u[..., 2] - rho * s / c  # centre, on the axis, of the sphere touching the surface at u
-    axis = torch.stack([torch.zeros_like(zc), torch.zeros_like(zc), zc.clamp(min=0) if L.ndim == 0 else
-                        torch.minimum(zc.clamp(min=0), L)], -1)
-    return torch.nn.functional.normalize(u - axis, dim=-1)
+    rho = (u[..., 0] ** 2 + u[..., 1] ** 2 + 1e-20).sqrt()
+    zc = u[..., 2] - rho * s / (1.0 - s * s).sqrt()  # centre, on the axis, of the sphere touching u
+    zc = torch.minimum(zc.clamp(min=0), L)
+    return torch.nn.functional.normalize(torch.stack([u[..., 0], u[..., 1], u[..., 2] - zc], -1), dim=-1)
+
+
+def _mesh_normal(u, L, table):
+    """pyrender's interpolated vertex normal (canonical) at points ``u (M, 3)`` of limbs with profile
+    ``table (M, 2, R)`` (``_ring_normals``): the ring normals' angle, linearly interpolated along the profile."""
+    rho = (u[..., 0] ** 2 + u[..., 1] ** 2 + 1e-20).sqrt()
+    tau = _profile_tau(rho, u[..., 2], L) * (table.shape[-1] - 1)
+    i = tau.detach().floor().clamp(0, table.shape[-1] - 2).long()
+    phi0 = table[:, 1].gather(1, i[:, None])[:, 0]
+    phi1 = table[:, 1].gather(1, i[:, None] + 1)[:, 0]
+    phi = phi0 + (tau - i).clamp(0, 1) * (phi1 - phi0)
+    c = phi.cos() / rho
+    return torch.stack([u[..., 0] * c, u[..., 1] * c, phi.sin()], -1)
+
+
+def _closest_to_axis(o, d, dd, ra, rb, L):
+    """Where rays pass closest to a round cone's axis segment: the ray parameter ``t``, the axis height
+    ``z`` (clamped to the segment), and ``ra - rb`` interpolated minus the ray's distance there: a signed
+    distance to the solid's silhouette in canonical units (positive inside)."""
+    (ox, oy, oz), (dx, dy, dz) = o, d
+    od = ox * dx + oy * dy + oz * dz
+    z = ((dd * oz - dz * od) / (dd - dz * dz).clamp(min=1e-12)).clamp(min=0)
+    z = torch.minimum(z, L)
+    t = (z * dz - od) / dd
+    gap2 = (ox + t * dx) ** 2 + (oy + t * dy) ** 2 + (oz + t * dz - z) ** 2
+    r = ra + (rb - ra) * z / L.clamp(min=1e-12)
+    return t, z, r - (gap2 + 1e-12).sqrt()
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -198,7 +260,8 @@ class TorchRenderer:
     def __init__(self, image_size: int = 64, body: Body | None = None, azimuths=AZIMUTHS,
                  elevation_deg: float = ELEVATION_DEG, distance: float = CAMERA_DISTANCE,
                  frame_height: float = FRAME_HEIGHT, center: bool = True, background=BACKGROUND,
-                 tint_left: bool = False, samples: int = 4, chunk: int = 32):
+                 tint_left: bool = False, samples: int = 4, chunk: int = 16, sigma: float = 0.5,
+                 gamma: float = 0.02):
         if not isinstance(image_size, (int, np.integer)) or not 8 <= image_size <= 4096:
             raise OohmgError(f"image_size must be an integer in [8, 4096], got {image_size!r}")
         if samples not in (1, 4):
@@ -208,6 +271,7 @@ class TorchRenderer:
             raise OohmgError(f"the torch renderer draws the mannequin's solids; body {self.body.name!r} "
                              "has a mesh only: render it with render.Renderer (pyrender)")
         self.image_size, self.samples, self.chunk = int(image_size), samples, int(chunk)
+        self.sigma, self.gamma = float(sigma), float(gamma)
         self.azimuths = tuple(float(a) for a in azimuths)
         self.elevation_deg, self.distance, self.center = float(elevation_deg), float(distance), bool(center)
         self._tan = frame_height / 2.0 / self.distance
@@ -230,44 +294,68 @@ class TorchRenderer:
 
     # -- geometry shared by both modes -----------------------------------------------------------------
     def _setup(self, P, T):
-        """Posed solids and cameras. Returns a dict of ``(N, K, P, ...)`` canonical rays' pieces."""
-        dev = P.device
-        sol = self.solids
+        """Posed solids and cameras for a chunk of poses: canonical ray origins ``o (N, K, P, 3)``, the
+        camera-to-canonical maps ``B (N, K, P, 3, 3)``, world-to-canonical ``Q (N, P, 3, 3)`` and, for
+        culling, the pieces' projected boxes ``box (N, K, Q, 4)`` (x0, y0, x1, y1 in pixels)."""
+        sol, dev = self.solids, P.device
+
+        def f(x):
+            return x.to(device=dev, dtype=P.dtype)
+
         joints, G = skeleton.forward_kinematics(P, T, return_transforms=True)   # (N, 24, 3), (N, 24, 3, 3)
         verts = self.body.forward(P, T).vertices                                   # (N, V, 3)
         if self.center:
             centre = (verts.amin(1) + verts.amax(1)) / 2.0
         else:
-            centre = self._rest_centre.to(verts).expand(len(P), 3)
-        R, dirs, tan = self._R.to(dev), self._dirs.to(dev), self._tan
+            centre = f(self._rest_centre).expand(len(P), 3)
+        R, dirs, tan = f(self._R), f(self._dirs), self._tan
         cam = torch.einsum("nvi,kij->nkvj", verts - centre[:, None], R)               # (N, K, V, 3)
         lateral = cam[..., :2].abs().amax(-1)
         d = (lateral / (_FIT_MARGIN * tan) + cam[..., 2]).amax((1, 2)).clamp(min=self.distance)  # (N,)
         eye = d[:, None, None] * dirs                                                  # (N, K, 3)
-        Gp = G[:, sol.joint.to(dev)]                                                   # (N, P, 3, 3)
-        origin = torch.einsum("npij,pj->npi", Gp, sol.offset.to(dev)) + joints[:, sol.joint.to(dev)] - centre[:, None]
-        Q = sol.M_inv.to(dev) @ Gp.transpose(-1, -2)                                   # world -> canonical
+        j = sol.joint.to(dev)
+        Gp = G[:, j]                                                                   # (N, P, 3, 3)
+        origin = torch.einsum("npij,pj->npi", Gp, f(sol.offset)) + joints[:, j] - centre[:, None]
+        Q = f(sol.M_inv) @ Gp.transpose(-1, -2)                                        # world -> canonical
         o = torch.einsum("npij,nkpj->nkpi", Q, eye[:, :, None] - origin[:, None])      # (N, K, P, 3)
         B = torch.einsum("npij,kjl->nkpil", Q, R)                                      # camera -> canonical
+        # The mesh's cross-sections are regular polygons inscribed in the solids' circles: seen from the
+        # camera, a limb is as wide as its polygon across the line of sight, cos(angle to the nearest
+        # vertex) times the circle's width. The solids take that radius, per pose and view.
+        n_sides = f(sol.sections)
+        look = torch.atan2(-o[..., 1], -o[..., 0]) + math.pi / 2                         # (N, K, P)
+        period = 2 * math.pi / n_sides.clamp(min=1)
+        m = torch.remainder(look, period)
+        fit = torch.where(n_sides > 0, torch.cos(torch.minimum(m, period - m)), 1.0)
         # Projected bounding box of each culling piece (see Solids): its two end spheres, through the pinhole.
-        q = sol.piece_solid.to(dev)
-        axis = torch.nn.functional.pad((sol.L.to(dev)[q, None] * sol.piece_span.to(dev))[..., None], (2, 0))
-        ends = origin[:, q, None] + torch.einsum("nqij,qej->nqei", (Gp @ sol.M.to(dev))[:, q], axis)
-        ce = torch.einsum("nkqei,kij->nkqej", ends[:, None] - eye[:, :, None, None], R)  # (N, K, Q, 2, 3)
-        depth = (-ce[..., 2]).clamp(min=1e-3)
-        rad = sol.piece_bound.to(dev)[:, None]
-        f = self.image_size / (2 * tan)
-        px = f * ce[..., 0] / depth + self.image_size / 2
-        py = self.image_size / 2 - f * ce[..., 1] / depth
-        pr = f * rad / (depth - rad).clamp(min=1e-3)
-        box = torch.stack([(px - pr).amin(-1), (py - pr).amin(-1), (px + pr).amax(-1), (py + pr).amax(-1)], -1)
-        return dict(o=o, B=B, Q=Q, eye=eye, box=box, Gp=Gp)
+        with torch.no_grad():
+            q = sol.piece_solid.to(dev)
+            axis = torch.nn.functional.pad((f(sol.L)[q, None] * f(sol.piece_span))[..., None], (2, 0))
+            ends = origin[:, q, None] + torch.einsum("nqij,qej->nqei", (Gp @ f(sol.M))[:, q], axis)
+            ce = torch.einsum("nkqei,kij->nkqej", ends[:, None] - eye[:, :, None, None], R)  # (N, K, Q, 2, 3)
+            depth = (-ce[..., 2]).clamp(min=1e-3)
+            rad = f(sol.piece_bound)[:, None]
+            fpx = self.image_size / (2 * tan)
+            px = fpx * ce[..., 0] / depth + self.image_size / 2
+            py = self.image_size / 2 - fpx * ce[..., 1] / depth
+            pr = fpx * rad / (depth - rad).clamp(min=1e-3)
+            box = torch.stack([(px - pr).amin(-1), (py - pr).amin(-1), (px + pr).amax(-1), (py + pr).amax(-1)], -1)
+        return dict(o=o, B=B, Q=Q, box=box, fit=fit)
 
-    def _pairs(self, geo, margin: float = 0.25):
+    def _pairs(self, geo, margin: float = 0.25, pieces: bool = True):
         """Every (pose, view, solid, pixel) whose pixel meets a projected box of the solid, flattened:
         ``inst (T,)`` the index into ``(N, K, P)``, ``x, y (T,)`` the pixel. Only these rays are cast (a
         pixel in two boxes of one solid is cast twice, which the z-buffer does not mind)."""
         S, box = self.image_size, geo["box"]
+        if not pieces:  # one box per solid, so that no pixel meets a solid twice
+            q = self.solids.piece_solid.to(box.device)
+            n, k = box.shape[:2]
+            whole = torch.empty(n, k, self.solids.num, 4, dtype=box.dtype, device=box.device)
+            whole[..., :2] = box[..., :2].new_full((n, k, self.solids.num, 2), torch.inf).scatter_reduce(
+                2, q[:, None].expand(len(q), 2).expand(n, k, -1, -1), box[..., :2], "amin")
+            whole[..., 2:] = box[..., 2:].new_full((n, k, self.solids.num, 2), -torch.inf).scatter_reduce(
+                2, q[:, None].expand(len(q), 2).expand(n, k, -1, -1), box[..., 2:], "amax")
+            box = whole
         lo = (box[..., :2] - margin).floor().clamp(0, S - 1)
         hi = (box[..., 2:] + margin).floor().clamp(0, S - 1)
         wh = (hi - lo + 1).long().reshape(-1, 2)
@@ -277,18 +365,21 @@ class TorchRenderer:
         w = wh[inst, 0]
         row = local // w
         lo = lo.reshape(-1, 2).long()[inst]
-        Qn = box.shape[2]
-        inst = inst // Qn * self.solids.num + self.solids.piece_solid.to(box.device)[inst % Qn]
+        if pieces:
+            Qn = box.shape[2]
+            inst = inst // Qn * self.solids.num + self.solids.piece_solid.to(box.device)[inst % Qn]
         return inst, lo[:, 0] + local - row * w, lo[:, 1] + row
 
     def _ray_dirs(self, geo, inst, x, y, offsets):
         """Canonical directions ``3 x (T, R)`` of the rays through pixels ``(x, y)`` at sample
         ``offsets (R, 2)``: camera direction ``(X tan', Y tan', -1)`` mapped by the pair's ``B``."""
         step, tan = 2 * self._tan / self.image_size, self._tan
-        X = (x[:, None] + offsets[:, 0]) * step - tan
-        Y = tan - (y[:, None] + offsets[:, 1]) * step
-        B = geo["B"].reshape(-1, 9)[inst]
-        return [B[:, 3 * i, None] * X + B[:, 3 * i + 1, None] * Y - B[:, 3 * i + 2, None] for i in range(3)]
+        B = geo["B"].reshape(-1, 3, 3)[inst].transpose(0, 1)                       # (3, T, 3)
+        corner = torch.stack([x * step - tan, tan - y * step, -torch.ones_like(x, dtype=B.dtype)], -1).to(B)
+        base = torch.einsum("itj,tj->it", B, corner).reshape(-1, 1)                  # (3 T, 1)
+        within = (offsets * torch.tensor([step, -step]).to(offsets)).T.to(B)         # (2, R)
+        d = torch.addmm(base, B[..., :2].reshape(-1, 2), within)                     # one product for all rays
+        return list(d.reshape(3, len(inst), -1))
 
     # -- the fast, exact mode ----------------------------------------------------------------------------
     def _zbuffer(self, geo, N):
@@ -302,7 +393,8 @@ class TorchRenderer:
         d = self._ray_dirs(geo, inst, x, y, offs)
         o = geo["o"].reshape(-1, 3)[inst].T[..., None]
         prm = torch.stack([sol.r0, sol.r1, sol.L, sol.sin]).to(o)[:, p, None]
-        t = _cone_entry(o, d, d[0] * d[0] + d[1] * d[1] + d[2] * d[2], *prm)
+        prm[[0, 1, 3]] *= geo["fit"].reshape(-1)[inst, None]
+        t = _cone_entry(o, d, d[0] * d[0] + d[1] * d[1] + d[2] * d[2], *prm).float()
         ray = torch.arange(Rn, device=o.device)
         key = (t.view(torch.int32).long() << (_PRIM_BITS + 2)) | (p[:, None] << 2) | ray
         key = torch.where(torch.isfinite(t), key, _MISS)
@@ -311,11 +403,23 @@ class TorchRenderer:
         keys.scatter_reduce_(0, idx.reshape(-1), key.reshape(-1), "amin")
         return keys.reshape(-1, Rn)
 
+    def _surface_colour(self, geo, u, n_, k_, p, dcam):
+        """Colour of canonical points ``u (M, 3)`` on (or next to) solids ``p`` seen along camera rays
+        ``dcam (M, 3)`` of view ``k_`` in pose ``n_``."""
+        sol = self.solids
+        prm = [x.to(u)[p] for x in (sol.r0, sol.r1, sol.L, sol.sin)]
+        nc = torch.where(sol.smooth.to(u.device)[p, None], _cone_normal(u, *prm),
+                         _mesh_normal(u, prm[2], sol.profile.to(u)[p]))
+        nw = (geo["Q"][n_, p].transpose(-1, -2) @ nc[..., None]).squeeze(-1)
+        v = -(self._R.to(u)[k_] @ dcam[..., None]).squeeze(-1)
+        F = torch.nn.functional
+        return self._shade(F.normalize(nw, dim=-1), F.normalize(v, dim=-1), k_, self._rgb.to(u)[p])
+
     def _shade(self, n, v, k, rgb):
         """pyrender's ``mesh.frag`` for its white metallic-roughness material lit by one directional light,
         times the vertex colour, then gamma 2.2: unit normals ``n (M, 3)``, unit directions to the camera
         ``v (M, 3)``, views ``k (M,)``, colours ``rgb (M, 3)`` -> ``(M, 3)`` in [0, 1]."""
-        l = self._light.to(n.device)[k]
+        l = self._light.to(n)[k]
         hvec = torch.nn.functional.normalize(l + v, dim=-1)
         nl = (n * l).sum(-1).clamp(0.001, 1.0)
         nv = (n * v).sum(-1).abs().clamp(0.001, 1.0)
@@ -331,33 +435,87 @@ class TorchRenderer:
         return (rgb * light[:, None]).clamp(min=1e-8).pow(1 / 2.2).clamp(max=1.0)
 
     def _resolve(self, geo, keys, N):
-        """Shade each covered pixel once, with its nearest ray's solid, and blend by the share of its rays
-        that hit (what OpenGL's resolve of a multisampled pixel gives at the silhouette)."""
-        S, Rn, K, sol, dev = self.image_size, keys.shape[1], len(self.azimuths), self.solids, keys.device
-        covered = (keys != _MISS).sum(1)
-        pix = covered.nonzero().squeeze(1)
-        kh = keys[pix].amin(1)
-        r, p = kh & 3, (kh >> 2) & (2 ** _PRIM_BITS - 1)
-        t = (kh >> (_PRIM_BITS + 2)).to(torch.int32).view(torch.float32)
+        """The multisample resolve: each ray's colour is its solid's shading at the pixel centre (OpenGL
+        shades a triangle once per pixel, at the centre, for all the samples it covers), the background's
+        where it missed; a pixel is the mean of its rays."""
+        S, Rn = self.image_size, keys.shape[1]
+        first = keys[:, 0]
+        for r in range(1, Rn):  # not keys.amin(1): a reduction over 4 columns is slow on CPU
+            first = torch.minimum(first, keys[:, r])
+        pix = (first != _MISS).nonzero().squeeze(1)
+        k, first = keys[pix], first[pix]                                          # (M, R), (M,)
+        solid = (k >> 2) & (2 ** _PRIM_BITS - 1)
+        c_first = self._centre_colour(geo, pix, first)
+        # Rays on another solid than the pixel's nearest (edges between parts): shaded on their own.
+        other = (k != _MISS) & (solid != ((first >> 2) & (2 ** _PRIM_BITS - 1))[:, None])
+        bg = self.background.to(c_first)
+        same = ((k != _MISS) & ~other).sum(1, keepdim=True)
+        missed = (k == _MISS).sum(1, keepdim=True)
+        colour = same * c_first + missed * bg
+        i, j = other.nonzero(as_tuple=True)
+        if len(i):
+            colour = colour.index_add(0, i, self._centre_colour(geo, pix[i], k[i, j]))
+        img = torch.empty(N * len(self.azimuths) * S * S, 3, dtype=torch.uint8, device=keys.device)
+        img[:] = (self.background * 255).round().to(torch.uint8).to(keys.device)
+        img[pix] = (colour * (255 / Rn)).round_().to(torch.uint8)
+        return img.reshape(N, len(self.azimuths), S, S, 3)
+
+    def _centre_colour(self, geo, pix, key):
+        """Shading at the centre of pixels ``pix`` of the solid in z-buffer ``key``: the centre ray taken
+        to the key's depth is on (or, at the silhouette, just off) that solid's surface."""
+        S, K = self.image_size, len(self.azimuths)
+        p = (key >> 2) & (2 ** _PRIM_BITS - 1)
+        t = (key >> (_PRIM_BITS + 2)).to(torch.int32).view(torch.float32)
         col, row, nk = pix % S, (pix // S) % S, pix // (S * S)
         n_, k_ = nk // K, nk % K
-        offs = self._sample_offsets.to(dev)
         step = 2 * self._tan / S
-        # Shaded at the pixel centre as OpenGL does, on the solid the nearest ray hit: the centre ray
-        # taken to the same depth is on (or, at the silhouette, just off) that solid's surface.
         x = (col + 0.5) * step - self._tan
         y = self._tan - (row + 0.5) * step
-        dcam = torch.stack([x, y, -torch.ones_like(x)], -1)
-        u = geo["o"][n_, k_, p] + t[:, None] * (geo["B"][n_, k_, p] @ dcam[..., None]).squeeze(-1)
-        nc = _cone_normal(u, sol.r0.to(dev)[p], sol.r1.to(dev)[p], sol.L.to(dev)[p], sol.sin.to(dev)[p])
-        nw = (geo["Q"][n_, p].transpose(-1, -2) @ nc[..., None]).squeeze(-1)
-        v = -(self._R.to(dev)[k_] @ dcam[..., None]).squeeze(-1)
-        c = self._shade(torch.nn.functional.normalize(nw, dim=-1), torch.nn.functional.normalize(v, dim=-1),
-                        k_, self._rgb.to(dev)[p])
-        share = (covered[pix].float() / Rn)[:, None]
-        bg = self.background.to(dev)
-        img = bg.repeat(N * K * S * S, 1)
-        img[pix] = share * c + (1 - share) * bg
+        dcam = torch.stack([x, y, -torch.ones_like(x)], -1).to(geo["o"])
+        u = geo["o"][n_, k_, p] + t[:, None].to(dcam) * (geo["B"][n_, k_, p] @ dcam[..., None]).squeeze(-1)
+        return self._surface_colour(geo, u, n_, k_, p, dcam).float()
+
+    # -- the differentiable mode ---------------------------------------------------------------------
+    def _soft(self, geo, N):
+        """Soft images ``(N, K, S, S, 3)`` (see the module docstring): one ray per pixel centre."""
+        S, K, sol = self.image_size, len(self.azimuths), self.solids
+        o_all = geo["o"]
+        Pn = sol.num
+        inst, x, y = self._pairs(geo, margin=6 * self.sigma, pieces=False)
+        p = inst % Pn
+        centre = torch.full((1, 2), 0.5, dtype=o_all.dtype, device=o_all.device)
+        d = [c[:, 0] for c in self._ray_dirs(geo, inst, x, y, centre)]
+        o = list(o_all.reshape(-1, 3)[inst].T)
+        dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+        fit = geo["fit"].reshape(-1)[inst]
+        prm = [v.to(o_all)[p] * w for v, w in zip((sol.r0, sol.r1, sol.L, sol.sin), (fit, fit, 1.0, fit))]
+        t_hit = _cone_entry(o, d, dd, *prm)
+        t_near, _, inside = _closest_to_axis(o, d, dd, *prm[:3])
+        hit = torch.isfinite(t_hit)
+        t = torch.where(hit, torch.where(hit, t_hit, 0.0), t_near)
+        # Signed distance in pixels: canonical units -> metres -> pixels at the ray's depth.
+        px = inside * sol.scale.to(o_all)[p] * S / (2 * self._tan * t.clamp(min=1e-3))
+        # Coverage falls to exactly 0 at 5 sigma outside (continuously), well inside the pairs' boxes
+        # (6 sigma): which pairs are cast then never shows in the image or its gradient.
+        floor = 1 / (1 + math.exp(5.0))
+        alpha = ((torch.sigmoid(px / self.sigma) - floor) / (1 - floor)).clamp(0, 1 - 1e-6)
+        step, tan = 2 * self._tan / S, self._tan
+        dcam = torch.stack([(x + 0.5) * step - tan, tan - (y + 0.5) * step, -torch.ones_like(t)], -1).to(t)
+        u = torch.stack(o, -1) + t[:, None] * torch.stack(d, -1)
+        colour = self._surface_colour(geo, u, inst // (K * Pn), (inst // Pn) % K, p, dcam)
+        pix = (inst // Pn) * (S * S) + y * S + x
+        n_pix = N * K * S * S
+        # Soft z-buffer: weights exp(-depth / gamma) relative to the nearest solid on the pixel.
+        near = torch.full((n_pix,), torch.inf, dtype=t.dtype, device=t.device)
+        near = near.scatter_reduce(0, pix, torch.where(alpha > 0, t, torch.inf).detach(), "amin")
+        near = torch.where(torch.isfinite(near), near, 0.0)
+        w = alpha * torch.exp((-(t - near[pix]) / self.gamma).clamp(max=0.0))  # <= 0 where alpha > 0
+        wsum = torch.zeros(n_pix, dtype=t.dtype, device=t.device).index_add(0, pix, w)
+        body = torch.zeros(n_pix, 3, dtype=t.dtype, device=t.device).index_add(0, pix, w[:, None] * colour)
+        body = body / wsum.clamp(min=1e-12)[:, None]
+        empty = torch.zeros(n_pix, dtype=t.dtype, device=t.device).index_add(0, pix, torch.log1p(-alpha))
+        cover = (1 - empty.exp())[:, None]
+        img = cover * body + (1 - cover) * self.background.to(t)
         return img.reshape(N, K, S, S, 3)
 
     def render(self, poses, trans=None, differentiable: bool = False):
@@ -373,8 +531,7 @@ class TorchRenderer:
                 if differentiable:
                     out.append(self._soft(geo, len(p)))
                 else:
-                    img = self._resolve(geo, self._zbuffer(geo, len(p)), len(p))
-                    out.append((img * 255).round_().to(torch.uint8))
+                    out.append(self._resolve(geo, self._zbuffer(geo, len(p)), len(p)))
             img = torch.cat(out)
         return img[0] if single else img
 
