@@ -7,6 +7,11 @@ the same poses and texts, one after the other, and the report gives the ratios n
 
 Each measurement is the median of ``repeats`` runs after one warm-up. A stage whose shipped weights are
 missing is reported as skipped with the reason, never guessed.
+
+Batches: pyrender draws one pose at a time, so its rate does not depend on the batch and it is timed on
+``n_poses``; the batched stages are timed at realistic batches, the torch renderer and its pipeline at
+``TORCH_BATCH_FACTOR * n_poses`` (256 with the default 32) and TPA at ``TPA_BATCH_FACTOR * n_poses``
+(1,024), so that their rates measure throughput and not per-call overhead.
 """
 from __future__ import annotations
 
@@ -20,6 +25,8 @@ import torch
 from .errors import OohmgError
 
 TEXT = "a person raising both arms above the head"
+TORCH_BATCH_FACTOR = 8
+TPA_BATCH_FACTOR = 32
 
 
 def _fresh_texts():
@@ -54,9 +61,13 @@ def run(n_poses: int = 32, repeats: int = 3, frames: int = 60, threads: int | No
     torch.manual_seed(seed)
     from . import data
     bank = data.pose_bank()
-    idx = torch.randperm(len(bank), generator=torch.Generator().manual_seed(seed))[:n_poses]
+    g = torch.Generator().manual_seed(seed)
+    idx = torch.randperm(len(bank), generator=g)[:n_poses]
     poses = bank[idx]
-    out: dict = {"settings": {"n_poses": n_poses, "repeats": repeats, "frames": frames, "text": TEXT, "seed": seed},
+    batch, tpa_batch = TORCH_BATCH_FACTOR * n_poses, TPA_BATCH_FACTOR * n_poses
+    many = bank[torch.randint(len(bank), (max(batch, tpa_batch),), generator=g)]
+    out: dict = {"settings": {"n_poses": n_poses, "torch_batch": batch, "tpa_batch": tpa_batch, "repeats": repeats,
+                              "frames": frames, "text": TEXT, "seed": seed},
                  "machine": machine(), "results": {}, "ratios": {}, "skipped": {}}
     res, skipped = out["results"], out["skipped"]
 
@@ -75,18 +86,25 @@ def run(n_poses: int = 32, repeats: int = 3, frames: int = 60, threads: int | No
             s = _median_seconds(lambda: r.render(poses, progress=False), repeats)
             res[f"render_5views_{size}px_poses_per_s"] = n_poses / s
 
+    def torch_render_stage():
+        from .render_torch import TorchRenderer
+        r = TorchRenderer(image_size=64)
+        res["render_5views_64px_torch_poses_per_s"] = batch / _median_seconds(lambda: r.render(many[:batch]), repeats)
+
     def teacher_stage():
         from .teacher import load_teacher
         t = state["teacher"] = load_teacher("mini")
         s = _median_seconds(lambda: t.original_pipeline(poses), repeats)
         res["original_pipeline_poses_per_s"] = n_poses / s
+        s = _median_seconds(lambda: t.original_pipeline(many[:batch], renderer="torch"), repeats)
+        res["original_pipeline_torch_poses_per_s"] = batch / s
 
     def tpa_stage():
         from .tpa import load_tpa
         tpa = state["tpa"] = load_tpa()
         with torch.no_grad():  # the same axis-angle poses the pipeline renders; TPA converts them to 6D
-            s = _median_seconds(lambda: tpa.encode_pose(poses), repeats)
-        res["tpa_poses_per_s"] = n_poses / s
+            s = _median_seconds(lambda: tpa.encode_pose(many[:tpa_batch]), repeats)
+        res["tpa_poses_per_s"] = tpa_batch / s
 
     def t2p_stage():
         from .text2pose import load_text2pose
@@ -117,6 +135,7 @@ def run(n_poses: int = 32, repeats: int = 3, frames: int = 60, threads: int | No
         res["interpolation_ms"] = 1000 * _median_seconds(lambda: interp.generate_motion(next(texts), frames), repeats)
 
     attempt("render", render_stage)
+    attempt("render_torch", torch_render_stage)
     attempt("original_pipeline", teacher_stage)
     attempt("tpa", tpa_stage)
     attempt("text_to_pose", t2p_stage)
@@ -128,6 +147,12 @@ def run(n_poses: int = 32, repeats: int = 3, frames: int = 60, threads: int | No
     r = out["ratios"]
     if "tpa_poses_per_s" in res and "original_pipeline_poses_per_s" in res:
         r["tpa_speedup_over_original_pipeline"] = res["tpa_poses_per_s"] / res["original_pipeline_poses_per_s"]
+    for name, torch_key, gl_key in (("torch_render_speedup_over_pyrender", "render_5views_64px_torch_poses_per_s",
+                                     "render_5views_64px_poses_per_s"),
+                                    ("torch_pipeline_speedup_over_pyrender", "original_pipeline_torch_poses_per_s",
+                                     "original_pipeline_poses_per_s")):
+        if torch_key in res and gl_key in res:
+            r[name] = res[torch_key] / res[gl_key]
     if "text_to_pose_ms" in res and "vposer_optimize_ms" in res:
         r["generator_speedup_over_vposer_optimize"] = res["vposer_optimize_ms"] / res["text_to_pose_ms"]
     if "text_to_motion_ms" in res and "interpolation_ms" in res:

@@ -6,7 +6,7 @@ import sys
 from oohmg_lite import bench
 
 EXPECTED = {"render_5views_64px_poses_per_s", "render_5views_224px_poses_per_s", "original_pipeline_poses_per_s",
-            "tpa_poses_per_s", "text_to_pose_ms", "vposer_optimize_ms", "text_to_motion_ms", "interpolation_ms",
+            "render_5views_64px_torch_poses_per_s", "original_pipeline_torch_poses_per_s", "tpa_poses_per_s", "text_to_pose_ms", "vposer_optimize_ms", "text_to_motion_ms", "interpolation_ms",
             "text_to_motion_30s_ms"}
 
 
@@ -19,6 +19,11 @@ def test_bench_measures_every_stage_with_the_shipped_weights():
                - rep["results"]["tpa_poses_per_s"] / rep["results"]["original_pipeline_poses_per_s"]) < 1e-9
     assert {"generator_speedup_over_vposer_optimize", "text_to_motion_over_interpolation_time"} <= set(r)
     assert rep["machine"]["torch_threads"] == 1 and rep["settings"]["n_poses"] == 4
+    # The batched stages run at realistic batches (256 and 1,024 with the default 32 poses).
+    assert rep["settings"]["torch_batch"] == 32 and rep["settings"]["tpa_batch"] == 128
+    assert abs(r["torch_render_speedup_over_pyrender"] - rep["results"]["render_5views_64px_torch_poses_per_s"]
+               / rep["results"]["render_5views_64px_poses_per_s"]) < 1e-9
+    assert "torch_pipeline_speedup_over_pyrender" in r
 
 
 def test_fresh_texts_never_repeat():
