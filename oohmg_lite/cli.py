@@ -132,21 +132,10 @@ BATCH = 64  # texts encoded at a time: a long --file prints its first results at
 
 
 def _clean_texts(texts: list[str]) -> list[str]:
-    """Texts as typed, less a byte-order mark; an invalid byte or a text of only invisible characters
-    (zero-width spaces, direction marks) is refused, then the teacher's rules apply."""
-    import unicodedata
+    """Texts as typed, less a byte-order mark, then the teacher's rules (which refuse invalid bytes and
+    texts of only invisible characters)."""
     from .teacher import check_texts
-    out = []
-    for i, t in enumerate(texts):
-        t = t.strip().lstrip("\ufeff").strip()
-        try:
-            t.encode("utf-8")  # the command line hands undecodable bytes over as lone surrogates
-        except UnicodeEncodeError as e:
-            raise OohmgError(f"text {i + 1} is not valid UTF-8 (an invalid byte at character {e.start + 1})") from None
-        if t and all(c.isspace() or unicodedata.category(c) == "Cf" for c in t):
-            raise OohmgError(f"text {i + 1} has only invisible characters ({ascii(t)})")
-        out.append(t)
-    return check_texts(out)
+    return check_texts([t.strip().lstrip("\ufeff").strip() for t in texts])
 
 
 def _read_texts(a) -> list[str]:

@@ -72,10 +72,19 @@ def test_deterministic_and_batch_independent(teacher):
     assert torch.allclose(teacher.encode_images(v)[2:], teacher.encode_images(v[2:]), atol=1e-5)
 
 
-@pytest.mark.parametrize("bad", ["arms up", [], [""], ["   \n"], ["x" * (T.MAX_TEXT_CHARS + 1)], [3], None])
+@pytest.mark.parametrize("bad", ["arms up", [], [""], ["   \n"], ["x" * (T.MAX_TEXT_CHARS + 1)], [3], None,
+                                 ["a \udcff b"], ["\u200b"], ["\u200e \u200f"]])
 def test_bad_texts(teacher, bad):
     with pytest.raises(OohmgError):
         teacher.encode_text(bad)
+
+
+def test_library_texts_follow_the_cli_rules():
+    with pytest.raises(OohmgError, match="not valid UTF-8"):
+        T.check_texts(["ok", "a \udcff b"])      # what the command line makes of an invalid byte
+    with pytest.raises(OohmgError, match="only invisible"):
+        T.check_texts(["\u200b\u2060"])          # zero-width space and word joiner
+    assert T.check_texts(["arms up \u200b"]) == ["arms up \u200b"]
 
 
 def test_bad_images(teacher):
