@@ -248,7 +248,8 @@ class MotionConfig:
     p_first: float = 0.3
     p_root: float = 0.5
     p_root_tilted: float = 0.5  # p_root for a sample whose keys include a pelvis tilted > 45 deg from upright
-    p_dense: float = 0.0        # probability of keys every 2-20 frames instead of 1..max_keys random ones
+    p_dense: float = 0.0        # probability of keys every 2-max_dense_gap frames instead of 1..max_keys random ones
+    max_dense_gap: int = 20
     p_zero_latent: float = 0.0
     key_weight: float = 1.0     # loss weight of the key frames relative to the frames to fill
     speeds: tuple = (0.8, 1.0, 1.25)
@@ -464,7 +465,7 @@ def complete_long(model: MaskedMotionModel, known: torch.Tensor, mask: torch.Ten
     time). A deviation of the kit: the paper gives no length (its motions fit one window).
 
     Each window after the first is conditioned on the frames already made, through the model's own
-    mechanism: its first ``overlap`` frames are given as known entries (``carry``: the body and the root
+    mechanism: the first half of its ``overlap`` with them is given as known entries (``carry``: the body and the root
     tilt, what training reveals at a key; the prompt's own keys there win), so the window continues the
     motion instead of starting afresh. Over the overlap the two windows are then cross-faded (smoothstep weights), so
     that no feature -- the root velocities included, which are never given -- jumps at a border.
@@ -490,13 +491,16 @@ def complete_long(model: MaskedMotionModel, known: torch.Tensor, mask: torch.Ten
             k, m = known[:, a:b].clone(), mask[:, a:b].clone()
             o = made - a                           # frames of this window already made
             if o > 0:
+                # Only the first half is given: the previous window never saw the keys past its end, and
+                # frames given right up to a new key would have to jump onto it in one frame.
                 given = torch.zeros_like(m)
-                given[:, :o, carry] = True
+                given[:, :max(1, o // 2), carry] = True
                 given &= ~m
                 k = torch.where(given, out[:, a:b], k)
                 m = m | given
             new = one(k, m)
             if o > 0:
+                new = torch.where(given, k, new)   # the given frames stay as made: no second version to blend
                 w = torch.arange(1, o + 1, dtype=known.dtype) / (o + 1)
                 w = (w * w * (3 - 2 * w))[None, :, None]    # smoothstep: no kink where the fade starts or ends
                 new[:, :o] = (1 - w) * out[:, a:made] + w * new[:, :o]
@@ -631,7 +635,7 @@ def make_batch_fn(seqs: list[torch.Tensor], config: MotionConfig):
             pad[b, :L] = False
             if torch.rand(1, generator=gen) < config.p_dense:
                 # dense keys too, so that the residual to the interpolation shrinks as the keys close in
-                g = int(torch.randint(2, 21, (1,), generator=gen))
+                g = int(torch.randint(2, config.max_dense_gap + 1, (1,), generator=gen))
                 keys = torch.arange(int(torch.randint(0, g, (1,), generator=gen)) % L, L, g)
             else:
                 k = int(torch.randint(1, config.max_keys + 1, (1,), generator=gen))

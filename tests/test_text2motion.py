@@ -227,9 +227,9 @@ def test_long_motion_keys_anywhere_and_no_seam(model, bank, mocap_range, keys_fr
     """30 s, body keys every 30 frames (walk frames back and forth, or random mocap poses) and one near the
     end: every key honoured; at the window seams (where a window starts and where the previous one ends,
     2 frames either side; the keys sit 15 frames away) joint speed and acceleration stay in the mocap's
-    range and their mean under the mocap's mean (measured at the seams, walk / random: 0.8 / 1.7 m/s,
-    9 / 28 m/s^2 max, 2.7 / 7.3 mean; the key frames themselves reach 85-145 m/s^2, the model's own snap
-    to a key, one window or many)."""
+    range and their mean under the mocap's mean (measured at the seams, walk / random: 0.8 / 1.9 m/s,
+    6 / 12 m/s^2 max, 1.4 / 3.0 mean, as on the other frames; the key frames themselves reach 85-190
+    m/s^2, the model's own snap to a key, one window or many)."""
     T = 601
     frames = list(range(15, T - 10, 30)) + [T - 2]
     if keys_from == "walk":
@@ -304,3 +304,16 @@ def test_cli_long_motion_and_limit(tmp_path, capsys):
     with pytest.raises(SystemExit):
         cli.main(["motion", "--help"])
     assert f"at most {t2m.MAX_SECONDS:g} s" in capsys.readouterr().out.replace("\n", " ").replace("  ", " ")
+
+
+def test_keys_on_window_borders_do_not_jump(model, mocap_range):
+    """Text keys exactly where windows start (frames 30, 90, ...): the window before a key never saw it, so
+    frames carried up to the key would have to jump onto it (measured before carrying only half the
+    overlap: 10.6 m/s at the kneeling key; after: 2.9 m/s at most, the squat key's own snap)."""
+    from oohmg_lite.text2pose import load_text2pose
+    keys = [(30, "a person squatting down low"), (90, "a person with both arms raised above the head"),
+            (150, "kneeling on the ground"), (210, "a person bending forward to touch the toes"),
+            (270, "standing still with arms relaxed")]
+    m = t2m.keys_to_motion(keys, T=301, generator=load_text2pose().generate, model=model)
+    v, _ = _speed_acc(m.joints())
+    assert float(v.max()) < mocap_range[0]
