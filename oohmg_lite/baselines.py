@@ -15,6 +15,12 @@ Text-to-pose, ``generate(texts or (N, D) features) -> (N, 24, 3)`` axis-angle (r
   prior: poses stay near the prior's. This is the text-to-pose generator's objective solved per text
   by an optimiser instead of amortised by a network.
 
+Both optimisers take ``objective``: ``"tpa"`` (default, cheap: TPA stands in for the pipeline) or
+``"pipeline"``, the cosine through the original pipeline itself -- the torch renderer's differentiable
+5 views and the teacher's image tower (``teacher.differentiable_pipeline``), as AvatarCLIP optimised
+against CLIP through a renderer and as the paper ran these baselines (supplementary 2.1). Tables must say
+which objective they used: the two are different baselines.
+
 Text-to-motion, ``generate_motion(prompt, T) -> pose (T, 24, 3), trans (T, 3)``; ``generate_motions(texts,
 T) -> [(pose, trans)]``:
 
@@ -23,8 +29,8 @@ T) -> [(pose, trans)]``:
 - :class:`MatchingNearestWindow` -- match the text to a bank pose, then return the mocap window centred on
   the clip frame nearest to it.
 
-Not reimplemented: AvatarCLIP (optimisation against CLIP *through the renderer*: the kit's renderer is
-not differentiable) and MotionCLIP (a pretrained motion auto-encoder aligned with CLIP on text-labelled
+Not reimplemented: AvatarCLIP's motion generation (its pose optimiser is ``Optimize(objective="pipeline")``)
+and MotionCLIP (a pretrained motion auto-encoder aligned with CLIP on text-labelled
 mocap, which the kit has no data for).
 """
 from __future__ import annotations
@@ -125,21 +131,37 @@ def optimise(params: torch.Tensor, loss_fn, steps: int, lr: float, tol: float, p
     return steps, False, losses
 
 
+OBJECTIVES = ("tpa", "pipeline")
+
+
 class _TPAOptimizer:
     """Shared by :class:`Optimize` and :class:`VPoserOptimize`: text features from TPA's text encoder (the
-    teacher's), a per-sample loss ``1 - cos(TPA(pose), text) + regulariser``, Adam to convergence."""
+    teacher's), a per-sample loss ``1 - cos(feature(pose), text) + regulariser``, Adam to convergence;
+    the pose's feature is TPA's (``objective="tpa"``) or the differentiable original pipeline's
+    (``"pipeline"``, through ``tpa.teacher``: a render and an image tower per step, ~100x slower)."""
 
-    def __init__(self, tpa=None, steps: int = 1000, lr: float = 0.05, tol: float = 1e-4, patience: int = 10):
+    def __init__(self, tpa=None, steps: int = 1000, lr: float = 0.05, tol: float = 1e-4, patience: int = 10,
+                 objective: str = "tpa"):
         if tpa is None:
             from .tpa import load_tpa
             tpa = load_tpa()
         if steps < 1 or lr <= 0 or tol < 0 or patience < 1:
             raise OohmgError(f"need steps >= 1, lr > 0, tol >= 0, patience >= 1; got steps={steps}, lr={lr}, "
                              f"tol={tol}, patience={patience}")
+        if objective not in OBJECTIVES:
+            raise OohmgError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
         self.tpa, self.steps, self.lr, self.tol, self.patience = tpa, steps, lr, tol, patience
+        self.objective = objective
         self.last_run: OptimResult | None = None
 
     def _cos(self, body_matrots: torch.Tensor, f: torch.Tensor) -> torch.Tensor:
+        if self.objective == "pipeline":
+            from .teacher import differentiable_pipeline
+            eye = torch.eye(3, dtype=body_matrots.dtype, device=body_matrots.device)
+            n = body_matrots.shape[0]
+            full = torch.cat([eye.expand(n, 1, 3, 3), body_matrots, eye.expand(n, NUM_JOINTS - 1 - NUM_BODY_JOINTS,
+                                                                               3, 3)], 1)  # root, hands at rest
+            return (differentiable_pipeline(self.tpa.teacher, full) * f).sum(-1)
         return (self.tpa.encode_pose(body_matrots) * f).sum(-1)
 
     def _run(self, texts_or_features, init, to_matrots, regulariser):
@@ -165,7 +187,7 @@ class _TPAOptimizer:
 
 
 class Optimize(_TPAOptimizer):
-    """Optimise the body pose itself against TPA: ``generate(texts) -> (N, 24, 3)``.
+    """Optimise the body pose itself against TPA (or the pipeline, ``objective``): ``generate(texts) -> (N, 24, 3)``.
 
     Parameters (``representation``): the 21 body joints' 6D rotations (``"6d"``, default: continuous,
     unlike axis-angle at pi) or their axis-angles (``"axis_angle"``), from the rest pose (identity).
@@ -175,8 +197,8 @@ class Optimize(_TPAOptimizer):
     """
 
     def __init__(self, tpa=None, steps: int = 1000, lr: float = 0.05, lambda_rest: float = 0.01, tol: float = 1e-4,
-                 patience: int = 10, representation: str = "6d"):
-        super().__init__(tpa, steps, lr, tol, patience)
+                 patience: int = 10, representation: str = "6d", objective: str = "tpa"):
+        super().__init__(tpa, steps, lr, tol, patience, objective)
         if representation not in ("6d", "axis_angle"):
             raise OohmgError(f"representation must be '6d' or 'axis_angle', got {representation!r}")
         self.lambda_rest, self.representation = lambda_rest, representation
@@ -197,7 +219,7 @@ class Optimize(_TPAOptimizer):
 
 
 class VPoserOptimize(_TPAOptimizer):
-    """Optimise the pose prior's latent against TPA (VPoser's own use: fit a latent, decode it):
+    """Optimise the pose prior's latent against TPA or the pipeline (VPoser's own use: fit a latent, decode it):
     ``generate(texts) -> (N, 24, 3)``.
 
     From z = 0 (the prior's mean pose); loss per text ``1 - cos(TPA(decode(z)), f) + lambda_l2 * mean(z^2)``,
@@ -205,8 +227,8 @@ class VPoserOptimize(_TPAOptimizer):
     """
 
     def __init__(self, tpa=None, prior=None, steps: int = 1000, lr: float = 0.05, lambda_l2: float = 0.1,
-                 tol: float = 1e-4, patience: int = 10):
-        super().__init__(tpa, steps, lr, tol, patience)
+                 tol: float = 1e-4, patience: int = 10, objective: str = "tpa"):
+        super().__init__(tpa, steps, lr, tol, patience, objective)
         if prior is None:
             from .prior import load_prior
             prior = load_prior()

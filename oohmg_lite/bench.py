@@ -27,6 +27,7 @@ from .errors import OohmgError
 TEXT = "a person raising both arms above the head"
 TORCH_BATCH_FACTOR = 8
 TPA_BATCH_FACTOR = 32
+PIPELINE_STEPS = 20  # VPoserOptimize through the pipeline: steps timed
 
 
 def _fresh_texts():
@@ -119,6 +120,11 @@ def run(n_poses: int = 32, repeats: int = 3, frames: int = 60, threads: int | No
         texts = _fresh_texts()
         res["vposer_optimize_ms"] = 1000 * _median_seconds(lambda: opt.generate([next(texts)]), repeats)
         res["vposer_optimize_steps"] = opt.last_run.steps
+        # Through the differentiable original pipeline (the paper's baseline): a render and an image tower
+        # per step, so the bench times PIPELINE_STEPS steps only; a converged run takes several times longer.
+        opt = VPoserOptimize(state["tpa"], load_prior(), steps=PIPELINE_STEPS, objective="pipeline")
+        res["vposer_optimize_pipeline_ms"] = 1000 * _median_seconds(lambda: opt.generate([next(texts)]), 1)
+        res["vposer_optimize_pipeline_steps"] = opt.last_run.steps
 
     def motion_stage():
         from .baselines import Interpolation
@@ -155,6 +161,8 @@ def run(n_poses: int = 32, repeats: int = 3, frames: int = 60, threads: int | No
             r[name] = res[torch_key] / res[gl_key]
     if "text_to_pose_ms" in res and "vposer_optimize_ms" in res:
         r["generator_speedup_over_vposer_optimize"] = res["vposer_optimize_ms"] / res["text_to_pose_ms"]
+    if "text_to_pose_ms" in res and "vposer_optimize_pipeline_ms" in res:  # a lower bound: PIPELINE_STEPS steps
+        r["generator_speedup_over_vposer_optimize_pipeline"] = res["vposer_optimize_pipeline_ms"] / res["text_to_pose_ms"]
     if "text_to_motion_ms" in res and "interpolation_ms" in res:
         r["text_to_motion_over_interpolation_time"] = res["text_to_motion_ms"] / res["interpolation_ms"]
     return out

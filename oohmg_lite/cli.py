@@ -191,8 +191,11 @@ def cmd_retrieve(a) -> None:
 POSE_METHODS = ("wordless", "text", "matching", "optimize", "vposer-optimize")
 
 
-def pose_generator(method: str):
-    """The object whose ``generate(texts) -> (N, 24, 3)`` implements ``method`` (the CLI's --method)."""
+def pose_generator(method: str, objective: str = "tpa"):
+    """The object whose ``generate(texts) -> (N, 24, 3)`` implements ``method`` (the CLI's --method);
+    ``objective`` (--objective) is the optimisers' ("tpa", or "pipeline": through the torch renderer)."""
+    if objective != "tpa" and method not in ("optimize", "vposer-optimize"):
+        raise OohmgError(f"pose: --objective applies to --method optimize and vposer-optimize, not {method}")
     if method == "wordless":
         from .text2pose import load_text2pose
         return load_text2pose()
@@ -205,8 +208,8 @@ def pose_generator(method: str):
     from .prior import load_prior
     from .tpa import load_tpa
     if method == "optimize":
-        return baselines.Optimize(load_tpa())
-    return baselines.VPoserOptimize(load_tpa(), load_prior())
+        return baselines.Optimize(load_tpa(), objective=objective)
+    return baselines.VPoserOptimize(load_tpa(), load_prior(), objective=objective)
 
 
 def cmd_pose(a) -> None:
@@ -216,7 +219,7 @@ def cmd_pose(a) -> None:
                          "a text to one pose, the optimisers start from the rest pose); leave it out")
     texts = _read_texts(a)
     torch.manual_seed(0)
-    gen = pose_generator(a.method)
+    gen = pose_generator(a.method, a.objective)
     for batch in _batches(texts):
         for t, p in zip(batch, gen.generate(batch)):
             _emit({"text": t, "method": a.method, **_pose_record(p)})
@@ -544,6 +547,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("texts", nargs="*", metavar="TEXT")
     s.add_argument("--file", help=FILE_HELP)
     s.add_argument("--method", choices=POSE_METHODS, default="wordless")
+    s.add_argument("--objective", choices=("tpa", "pipeline"), default="tpa",
+                   help="for the optimisers: TPA's cosine (default) or the original pipeline's, through the "
+                        "differentiable torch renderer (AvatarCLIP's way; seconds per text)")
     s.add_argument("--seed", type=_seed, default=None,
                    help="refused: every pose method is deterministic, so a seed would change nothing")
     s.add_argument("--jsonl", action="store_true", help="one JSON object per text (the default output)")

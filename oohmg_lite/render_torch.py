@@ -284,6 +284,8 @@ class TorchRenderer:
         with torch.no_grad():
             rest = self.body.forward(torch.zeros(24, 3)).vertices
         self._rest_centre = (rest.min(0).values + rest.max(0).values) / 2.0
+        self._vertex_joint = torch.from_numpy(self.body.vertex_joint)
+        self._vertex_local = torch.from_numpy(self.body.rest_vertices) - skeleton.rest_joints()[self._vertex_joint]
         self.solids = Solids()
         rgb = self.solids.rgb.clone()
         if tint_left:
@@ -303,7 +305,9 @@ class TorchRenderer:
             return x.to(device=dev, dtype=P.dtype)
 
         joints, G = skeleton.forward_kinematics(P, T, return_transforms=True)   # (N, 24, 3), (N, 24, 3, 3)
-        verts = self.body.forward(P, T).vertices                                   # (N, V, 3)
+        # The mesh's vertices (what pyrender frames), posed as Mannequin.forward does.
+        vj = self._vertex_joint.to(dev)
+        verts = (G[:, vj] @ f(self._vertex_local)[..., None]).squeeze(-1) + joints[:, vj]   # (N, V, 3)
         if self.center:
             centre = (verts.amin(1) + verts.amax(1)) / 2.0
         else:
@@ -519,7 +523,8 @@ class TorchRenderer:
         return img.reshape(N, K, S, S, 3)
 
     def render(self, poses, trans=None, differentiable: bool = False):
-        """Five views of each pose: ``(N, 24, 3)`` or ``(24, 3)`` axis-angle tensor -> uint8
+        """Five views of each pose: ``(N, 24, 3)`` or ``(24, 3)`` axis-angle tensor (or ``(N, 24, 3, 3)``
+        rotation matrices, which optimisers in 6D can pass without a conversion) -> uint8
         ``(N, 5, S, S, 3)`` (``(5, S, S, 3)`` for one pose) on the poses' device; ``differentiable=True``:
         float images in [0, 1] with gradients w.r.t. ``poses``."""
         P, T, single = _check(poses, trans)
@@ -543,11 +548,11 @@ def _check(poses, trans):
         poses = torch.from_numpy(poses)
     if not isinstance(poses, torch.Tensor):
         raise OohmgError(f"poses must be a torch tensor or numpy array, got {type(poses).__name__}")
-    single = poses.dim() == 2
+    single = poses.shape[-2:] == (24, 3) and poses.dim() == 2 or poses.shape[-3:] == (24, 3, 3) and poses.dim() == 3
     P = poses[None] if single else poses
-    if P.dim() != 3 or P.shape[1:] != (24, 3) or len(P) == 0:
-        raise OohmgError(f"poses must have shape (N, 24, 3) with N >= 1 or (24, 3) axis-angle, got "
-                         f"{tuple(poses.shape)}")
+    if not (P.dim() == 3 and P.shape[1:] == (24, 3) or P.dim() == 4 and P.shape[1:] == (24, 3, 3)) or len(P) == 0:
+        raise OohmgError(f"poses must have shape (N, 24, 3) axis-angle or (N, 24, 3, 3) rotation matrices with "
+                         f"N >= 1 (or one pose without N), got {tuple(poses.shape)}")
     if not P.is_floating_point():
         P = P.float()
     if not torch.isfinite(P).all():

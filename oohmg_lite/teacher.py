@@ -169,12 +169,14 @@ def _renderer(size: int, backend: str = "pyrender"):
 def differentiable_pipeline(teacher: "MiniTeacher", poses: torch.Tensor) -> torch.Tensor:
     """The original pipeline with gradients: ``(N, 24, 3)`` axis-angle -> the torch renderer's soft
     5 views -> the mini teacher's image tower -> mean feature ``(N, D)``, differentiable w.r.t. ``poses``
+    (also ``(N, 24, 3, 3)`` rotation matrices)
     (what AvatarCLIP's optimisers, the paper's Optimize and VPoserOptimize baselines, descend through)."""
     if not hasattr(teacher, "view_encoder"):
         raise OohmgError(f"the differentiable pipeline needs the mini teacher's image tower; "
                          f"teacher {getattr(teacher, 'name', teacher)!r} has none")
-    if not isinstance(poses, torch.Tensor) or poses.ndim != 3 or poses.shape[1:] != (24, 3):
-        raise OohmgError(f"poses must be a tensor of shape (N, 24, 3), got {getattr(poses, 'shape', poses)}")
+    if not isinstance(poses, torch.Tensor) or poses.shape[1:] not in ((24, 3), (24, 3, 3)):
+        raise OohmgError(f"poses must be a tensor of shape (N, 24, 3) (axis-angle) or (N, 24, 3, 3) (rotation "
+                         f"matrices), got {getattr(poses, 'shape', poses)}")
     images = _renderer(teacher.image_size, "torch").render(poses, differentiable=True)   # (N, 5, S, S, 3)
     n, v = images.shape[:2]
     x = images.flatten(0, 1).permute(0, 3, 1, 2).to(next(teacher.view_encoder.parameters()).dtype)

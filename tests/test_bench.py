@@ -6,8 +6,9 @@ import sys
 from oohmg_lite import bench
 
 EXPECTED = {"render_5views_64px_poses_per_s", "render_5views_224px_poses_per_s", "original_pipeline_poses_per_s",
-            "render_5views_64px_torch_poses_per_s", "original_pipeline_torch_poses_per_s", "tpa_poses_per_s", "text_to_pose_ms", "vposer_optimize_ms", "text_to_motion_ms", "interpolation_ms",
-            "text_to_motion_30s_ms"}
+            "render_5views_64px_torch_poses_per_s", "original_pipeline_torch_poses_per_s", "tpa_poses_per_s",
+            "text_to_pose_ms", "vposer_optimize_ms", "vposer_optimize_pipeline_ms", "text_to_motion_ms",
+            "interpolation_ms", "text_to_motion_30s_ms"}
 
 
 def test_bench_measures_every_stage_with_the_shipped_weights():
@@ -24,6 +25,8 @@ def test_bench_measures_every_stage_with_the_shipped_weights():
     assert abs(r["torch_render_speedup_over_pyrender"] - rep["results"]["render_5views_64px_torch_poses_per_s"]
                / rep["results"]["render_5views_64px_poses_per_s"]) < 1e-9
     assert "torch_pipeline_speedup_over_pyrender" in r
+    assert 1 <= rep["results"]["vposer_optimize_pipeline_steps"] <= bench.PIPELINE_STEPS
+    assert "generator_speedup_over_vposer_optimize_pipeline" in r
 
 
 def test_fresh_texts_never_repeat():

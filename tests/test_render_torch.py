@@ -197,3 +197,17 @@ def test_cuda_matches_cpu(poses, tr):
     assert gpu.device.type == "cuda"
     diff = (gpu.cpu().int() - cpu.int()).abs()
     assert (diff > 2).float().mean() < 1e-3
+
+
+def test_optimisers_through_the_pipeline():
+    """Optimize / VPoserOptimize with objective="pipeline" descend through this renderer: a few steps raise
+    the pipeline's cosine with the text."""
+    from oohmg_lite.baselines import Optimize
+    from oohmg_lite.tpa import load_tpa
+    opt = Optimize(load_tpa(), steps=8, lr=0.05, objective="pipeline")
+    pose = opt.generate(["a person raising both arms above the head"])
+    assert pose.shape == (1, 24, 3) and torch.isfinite(pose).all()
+    run = opt.last_run
+    assert run.steps == 8 and float(run.final_cos) > float(run.start_cos) + 0.05
+    with pytest.raises(OohmgError, match="objective"):
+        Optimize(load_tpa(), objective="clip")
