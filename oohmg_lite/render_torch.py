@@ -232,8 +232,8 @@ def _mesh_normal(u, L, table):
 
 
 def _closest_to_axis(o, d, dd, ra, rb, L):
-    """Where rays pass closest to a round cone's axis segment: the ray parameter ``t``, the axis height
-    ``z`` (clamped to the segment), and ``ra - rb`` interpolated minus the ray's distance there: a signed
+    """Where rays pass closest to a round cone's axis segment: the ray parameter ``t``, the radius ``r``
+    there (``ra`` to ``rb`` along the segment, clamped to it), and ``r`` minus the ray's distance: a signed
     distance to the solid's silhouette in canonical units (positive inside)."""
     (ox, oy, oz), (dx, dy, dz) = o, d
     od = ox * dx + oy * dy + oz * dz
@@ -242,7 +242,7 @@ def _closest_to_axis(o, d, dd, ra, rb, L):
     t = (z * dz - od) / dd
     gap2 = (ox + t * dx) ** 2 + (oy + t * dy) ** 2 + (oz + t * dz - z) ** 2
     r = ra + (rb - ra) * z / L.clamp(min=1e-12)
-    return t, z, r - (gap2 + 1e-12).sqrt()
+    return t, r, r - (gap2 + 1e-12).sqrt()
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -254,14 +254,17 @@ class TorchRenderer:
 
     image_size, azimuths, elevation_deg, distance, frame_height, center, background: as ``Renderer``;
     tint_left: colour the body's left limbs ``render.LEFT_TINT_RGB`` (for figures; the teacher is trained
-    on untinted renders); samples: rays per pixel, 4 (OpenGL's 4x multisampling, pyrender's look) or 1.
+    on untinted renders); samples: rays per pixel, 4 (OpenGL's 4x multisampling, pyrender's look) or 1;
+    chunk: poses per inner batch (memory); sigma (pixels), gamma (metres): the differentiable mode's edge
+    softness and soft z-buffer depth scale. Its images' teacher features agree with the exact mode's at
+    cosine ~0.986 with sigma = 0.15 px (0.87 at 0.5 px: the mini teacher is sensitive to blurred edges).
     """
 
     def __init__(self, image_size: int = 64, body: Body | None = None, azimuths=AZIMUTHS,
                  elevation_deg: float = ELEVATION_DEG, distance: float = CAMERA_DISTANCE,
                  frame_height: float = FRAME_HEIGHT, center: bool = True, background=BACKGROUND,
-                 tint_left: bool = False, samples: int = 4, chunk: int = 16, sigma: float = 0.5,
-                 gamma: float = 0.02):
+                 tint_left: bool = False, samples: int = 4, chunk: int = 16, sigma: float = 0.15,
+                 gamma: float = 0.01):
         if not isinstance(image_size, (int, np.integer)) or not 8 <= image_size <= 4096:
             raise OohmgError(f"image_size must be an integer in [8, 4096], got {image_size!r}")
         if samples not in (1, 4):
@@ -481,46 +484,53 @@ class TorchRenderer:
 
     # -- the differentiable mode ---------------------------------------------------------------------
     def _soft(self, geo, N):
-        """Soft images ``(N, K, S, S, 3)`` (see the module docstring): one ray per pixel centre."""
+        """Soft images ``(N, K, S, S, 3)`` (see the module docstring), one ray per pixel centre: the soft
+        edge itself stands in for multisampling (4 soft rays blur more and match pyrender less)."""
         S, K, sol = self.image_size, len(self.azimuths), self.solids
         o_all = geo["o"]
         Pn = sol.num
-        inst, x, y = self._pairs(geo, margin=6 * self.sigma, pieces=False)
+        inst, x, y = self._pairs(geo, margin=6 * self.sigma + 0.5, pieces=False)
         p = inst % Pn
-        centre = torch.full((1, 2), 0.5, dtype=o_all.dtype, device=o_all.device)
-        d = [c[:, 0] for c in self._ray_dirs(geo, inst, x, y, centre)]
-        o = list(o_all.reshape(-1, 3)[inst].T)
+        offs = torch.full((1, 2), 0.5, dtype=o_all.dtype, device=o_all.device)
+        Rn = len(offs)
+        d = self._ray_dirs(geo, inst, x, y, offs)                                  # 3 x (T, R)
+        o = list(o_all.reshape(-1, 3)[inst].T[..., None])
         dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
         fit = geo["fit"].reshape(-1)[inst]
-        prm = [v.to(o_all)[p] * w for v, w in zip((sol.r0, sol.r1, sol.L, sol.sin), (fit, fit, 1.0, fit))]
-        t_hit = _cone_entry(o, d, dd, *prm)
-        t_near, _, inside = _closest_to_axis(o, d, dd, *prm[:3])
-        hit = torch.isfinite(t_hit)
-        t = torch.where(hit, torch.where(hit, t_hit, 0.0), t_near)
+        prm = [(v.to(o_all)[p] * w)[:, None] for v, w in zip((sol.r0, sol.r1, sol.L, sol.sin), (fit, fit, 1.0, fit))]
+        # Depth: where the ray enters the sphere of the solid around its closest axis point. Exact for a
+        # capsule seen side-on, close otherwise, and unlike the exact entry it runs on continuously past
+        # the silhouette (to the closest approach), so that the image is smooth in the pose.
+        t_near, r, inside = _closest_to_axis(o, d, dd, *prm[:3])
+        t = t_near - (inside * (2 * r - inside)).clamp(min=1e-12).sqrt() / dd.sqrt()  # (T, R)
         # Signed distance in pixels: canonical units -> metres -> pixels at the ray's depth.
-        px = inside * sol.scale.to(o_all)[p] * S / (2 * self._tan * t.clamp(min=1e-3))
+        px = inside * sol.scale.to(o_all)[p, None] * S / (2 * self._tan * t.clamp(min=1e-3))
         # Coverage falls to exactly 0 at 5 sigma outside (continuously), well inside the pairs' boxes
-        # (6 sigma): which pairs are cast then never shows in the image or its gradient.
+        # (6 sigma + half a pixel): which pairs are cast then never shows in the image or its gradient.
         floor = 1 / (1 + math.exp(5.0))
         alpha = ((torch.sigmoid(px / self.sigma) - floor) / (1 - floor)).clamp(0, 1 - 1e-6)
         step, tan = 2 * self._tan / S, self._tan
-        dcam = torch.stack([(x + 0.5) * step - tan, tan - (y + 0.5) * step, -torch.ones_like(t)], -1).to(t)
-        u = torch.stack(o, -1) + t[:, None] * torch.stack(d, -1)
-        colour = self._surface_colour(geo, u, inst // (K * Pn), (inst // Pn) % K, p, dcam)
-        pix = (inst // Pn) * (S * S) + y * S + x
-        n_pix = N * K * S * S
-        # Soft z-buffer: weights exp(-depth / gamma) relative to the nearest solid on the pixel.
-        near = torch.full((n_pix,), torch.inf, dtype=t.dtype, device=t.device)
-        near = near.scatter_reduce(0, pix, torch.where(alpha > 0, t, torch.inf).detach(), "amin")
+        dcam = torch.stack([(x[:, None] + offs[:, 0]) * step - tan, tan - (y[:, None] + offs[:, 1]) * step,
+                            -torch.ones_like(t)], -1)                              # (T, R, 3)
+        u = torch.stack(o, -1) + t[..., None] * torch.stack(d, -1)
+        rep = (inst // (K * Pn), (inst // Pn) % K, p)
+        colour = self._surface_colour(geo, u.reshape(-1, 3), *(i.repeat_interleave(Rn) for i in rep),
+                                      dcam.reshape(-1, 3))
+        ray = ((inst // Pn) * (S * S) + y * S + x)[:, None] * Rn + torch.arange(Rn, device=inst.device)
+        ray, t, alpha = ray.reshape(-1), t.reshape(-1), alpha.reshape(-1)
+        n_ray = N * K * S * S * Rn
+        # Soft z-buffer: weights exp(-depth / gamma) relative to the nearest solid on the ray.
+        near = torch.full((n_ray,), torch.inf, dtype=t.dtype, device=t.device)
+        near = near.scatter_reduce(0, ray, torch.where(alpha > 0, t, torch.inf).detach(), "amin")
         near = torch.where(torch.isfinite(near), near, 0.0)
-        w = alpha * torch.exp((-(t - near[pix]) / self.gamma).clamp(max=0.0))  # <= 0 where alpha > 0
-        wsum = torch.zeros(n_pix, dtype=t.dtype, device=t.device).index_add(0, pix, w)
-        body = torch.zeros(n_pix, 3, dtype=t.dtype, device=t.device).index_add(0, pix, w[:, None] * colour)
+        w = alpha * torch.exp((-(t - near[ray]) / self.gamma).clamp(max=0.0))  # <= 0 where alpha > 0
+        wsum = torch.zeros(n_ray, dtype=t.dtype, device=t.device).index_add(0, ray, w)
+        body = torch.zeros(n_ray, 3, dtype=t.dtype, device=t.device).index_add(0, ray, w[:, None] * colour)
         body = body / wsum.clamp(min=1e-12)[:, None]
-        empty = torch.zeros(n_pix, dtype=t.dtype, device=t.device).index_add(0, pix, torch.log1p(-alpha))
+        empty = torch.zeros(n_ray, dtype=t.dtype, device=t.device).index_add(0, ray, torch.log1p(-alpha))
         cover = (1 - empty.exp())[:, None]
         img = cover * body + (1 - cover) * self.background.to(t)
-        return img.reshape(N, K, S, S, 3)
+        return img.reshape(N, K, S, S, Rn, 3).mean(4)
 
     def render(self, poses, trans=None, differentiable: bool = False):
         """Five views of each pose: ``(N, 24, 3)`` or ``(24, 3)`` axis-angle tensor (or ``(N, 24, 3, 3)``

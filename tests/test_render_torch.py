@@ -182,7 +182,7 @@ def test_teacher_loss_reaches_the_joint_angles(poses):
     p = p0.clone().requires_grad_(True)
     loss(p).backward()
     assert torch.isfinite(p.grad).all() and p.grad[:, 1:].abs().sum() > 0
-    eps = 1e-4
+    eps = 1e-6  # the soft edges are 0.15 px wide: the loss is smooth, but curved at the scale of 1e-4 rad
     with torch.no_grad():
         fd = (loss(p0 + eps * v) - loss(p0 - eps * v)) / (2 * eps)
     assert float((p.grad * v).sum()) == pytest.approx(float(fd), rel=0.02, abs=1e-6)
