@@ -9,25 +9,28 @@ cone in closed form. So this backend renders N poses x 5 views in one call, on w
 are on:
 
 1. pose the solids (``skeleton.forward_kinematics``) and frame each pose exactly as ``render.Renderer``
-   does (bounding-box centre on the look-at point, the camera pulled back only when a pose would leave
-   the frame);
-2. for each solid, cast rays only through the pixels of its projected bounding box (a window of a fixed
-   size per solid, the largest the batch needs), 4 rays per pixel at the positions of OpenGL's 4x
-   multisampling, which pyrender uses;
+   does (the mesh's bounding-box centre on the look-at point, the camera pulled back only when a pose
+   would leave the frame);
+2. cull: each solid (long ones cut into pieces) is bounded by the projection of its end spheres, and rays
+   are cast only through the pixels of those boxes, 4 rays per pixel at the positions of OpenGL's 4x
+   multisampling, which pyrender uses (the flattened list of (pose, view, solid, pixel) pairs);
 3. z-buffer: ``scatter_reduce("amin")`` of one int64 key per ray, the depth's float bits above the solid's
-   index, so that the nearest solid wins and tells which one it was;
-4. shade only the rays that hit, with pyrender's own shading (the metallic-roughness BRDF of its
-   ``mesh.frag`` with the same light, ambient term, vertex colour and gamma), and average the 4 rays of
-   each pixel, as OpenGL resolves a multisampled image.
+   index and the ray's, so that the nearest solid wins and tells which one it was;
+4. resolve as OpenGL does: each ray takes its solid's shading at the pixel centre, with pyrender's own
+   shading (the metallic-roughness BRDF of its ``mesh.frag``, same light, ambient term, vertex colour and
+   gamma; the mesh's interpolated vertex normals, ``_ring_normals``), the background where it missed; a
+   pixel is the mean of its 4 rays.
 
-Differences from pyrender that remain: the solids are the smooth shapes the mesh approximates (the mesh's
-10-sided cross-sections are up to 5 % thinner), and the pixel's 4 rays are each shaded (OpenGL shades
-once per pixel). ``tests/test_render_torch.py`` measures the agreement: silhouette IoU and the teacher's
-features on varied poses.
+What remains different from pyrender is the mesh's faceting: its limbs are 10-sided (the solids take the
+polygon's width across each line of sight) and its edges fall on other pixels by a fraction of a sample.
+Measured on 106 varied poses (``tests/test_render_torch.py``): silhouette IoU min 0.987 / mean 0.992; the
+mini teacher's features, cosine min 0.974 / mean 0.993. Speed on one CPU thread, 256 poses, 5 views at
+64 px: 2-3x pyrender's on a shared 2-core machine (``bench``). The cost is the ~40k exact ray-solid tests
+per pose, ~75 tensor operations each; the GPU is where this backend pays.
 
-``differentiable=True`` renders soft images (float, with gradients w.r.t. the pose, also at the
-silhouette): every solid covers a ray with ``sigmoid(signed distance / sigma)`` (distance from the ray to
-the solid's surface, in pixels), the covering solids are blended by a soft z-buffer (SoftRas, Liu et al.
+``differentiable=True`` renders soft float images with gradients w.r.t. the pose, also at the silhouette:
+each solid covers the pixel centre's ray with ``sigmoid(signed distance / sigma)`` (ray to the solid, in
+pixels; ``sigma = 0.15`` px), the covering solids are blended by a soft z-buffer (SoftRas, Liu et al.
 2019) and the body over the background by the probability that any solid covers the ray.
 """
 from __future__ import annotations
