@@ -210,18 +210,18 @@ def training_poses(seed: int = 0, n_concept: int = 200) -> dict[str, torch.Tenso
     from . import data
     pools = {"mocap": axis_angle_to_matrix(data.pose_bank()[:, 1:22])}
     try:
-        from . import captions
+        from . import pose_sampling
     except ImportError:
         return pools
-    if not (hasattr(captions, "concept_poses") and hasattr(captions, "random_pose_within_limits")):
+    if not (hasattr(pose_sampling, "concept_poses") and hasattr(pose_sampling, "random_pose_within_limits")):
         return pools
     import numpy as np
     rng = np.random.default_rng(seed)
-    cp = captions.concept_poses(n_concept, rng)
+    cp = pose_sampling.concept_poses(n_concept, rng)
     cp = cp[0] if isinstance(cp, tuple) else cp
     cp = torch.as_tensor(np.asarray(cp), dtype=torch.float32)
     pools["concept"] = axis_angle_to_matrix(cp.reshape(-1, 24, 3)[:, 1:22])
-    rp = torch.as_tensor(np.asarray(captions.random_pose_within_limits(rng, 20000)), dtype=torch.float32)
+    rp = torch.as_tensor(np.asarray(pose_sampling.random_pose_within_limits(rng, 20000)), dtype=torch.float32)
     pools["random"] = axis_angle_to_matrix(rp.reshape(-1, 24, 3)[:, 1:22])
     return pools
 

@@ -9,7 +9,7 @@ is the original pipeline's five views of a pose (``render.py``), encoded view by
 
 Data (``build_poses``): mocap frames (``data.pose_bank``: the shipped clips and their mirrors, root
 orientation removed, so every body faces the cameras as in the original pipeline), noisy copies of them,
-poses sampled within joint limits, and jittered poses of every named concept (``captions.concept_poses``)
+poses sampled within joint limits, and jittered poses of every named concept (``pose_sampling.concept_poses``)
 so that each concept of ``shared/concepts.md`` appears many times. Several captions per pose (different
 seeds) are drawn from at random at each step. Validation holds out poses *and* caption strings: the
 held-out poses' captions are drawn with other seeds and kept only when no training caption is the same
@@ -47,8 +47,8 @@ class TeacherConfig:
     n_mocap: int = 6000            # mocap frames (with mirrors; the kit has 2038), subsampled evenly
     n_perturbed: int = 5000        # mocap frames + Gaussian noise on the body joints' axis-angles
     perturb_sigma: float = 0.2     # radians
-    n_limits: int = 3000           # uniform within joint limits (captions.random_pose_within_limits)
-    n_per_concept: int = 120       # jittered poses per named concept (captions.concept_poses)
+    n_limits: int = 3000           # uniform within joint limits (pose_sampling.random_pose_within_limits)
+    n_per_concept: int = 120       # jittered poses per named concept (pose_sampling.concept_poses)
     captions_per_pose: int = 2     # captions drawn per pose (one is sampled per step; MiniLM on
                                    # ~25k unique captions takes ~10 min on a busy 2-core CPU)
     train_views: int = 3           # views per pose in a training step (random subset of the 5): 40%
@@ -139,7 +139,7 @@ def build_poses(cfg: TeacherConfig) -> tuple[torch.Tensor, np.ndarray]:
     removed (``face_cameras``) and, for half of those that tilt the pelvis, the tilt folded into the
     spine (``fold_root``), so that the upright-root poses the later stages generate are covered too.
     """
-    from . import captions, data
+    from . import data, pose_sampling
 
     rng = np.random.default_rng(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
@@ -164,11 +164,11 @@ def build_poses(cfg: TeacherConfig) -> tuple[torch.Tensor, np.ndarray]:
         labels += ["perturbed"] * cfg.n_perturbed
 
     if cfg.n_limits:
-        parts.append(face_cameras(captions.random_pose_within_limits(rng, cfg.n_limits)))
+        parts.append(face_cameras(pose_sampling.random_pose_within_limits(rng, cfg.n_limits)))
         labels += ["limits"] * cfg.n_limits
 
     if cfg.n_per_concept:
-        cposes, clabels = captions.concept_poses(cfg.n_per_concept, rng)
+        cposes, clabels = pose_sampling.concept_poses(cfg.n_per_concept, rng)
         parts.append(face_cameras(cposes))
         labels += [f"concept:{c}" for c in clabels]
 
