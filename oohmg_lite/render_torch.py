@@ -221,14 +221,13 @@ def _cone_normal(u, ra, rb, L, s):
     return torch.nn.functional.normalize(torch.stack([u[..., 0], u[..., 1], u[..., 2] - zc], -1), dim=-1)
 
 
-def _mesh_normal(u, L, table):
-    """pyrender's interpolated vertex normal (canonical) at points ``u (M, 3)`` of limbs with profile
-    ``table (M, 2, R)`` (``_ring_normals``): the ring normals' angle, linearly interpolated along the profile."""
+def _mesh_normal(u, L, table, p):
+    """pyrender's interpolated vertex normal (canonical) at points ``u (M, 3)`` of limbs ``p (M,)``, whose
+    profiles are ``table (P, 2, R)`` (``_ring_normals``): the ring normals' angle, linearly interpolated."""
     rho = (u[..., 0] ** 2 + u[..., 1] ** 2 + 1e-20).sqrt()
     tau = _profile_tau(rho, u[..., 2], L) * (table.shape[-1] - 1)
     i = tau.detach().floor().clamp(0, table.shape[-1] - 2).long()
-    phi0 = table[:, 1].gather(1, i[:, None])[:, 0]
-    phi1 = table[:, 1].gather(1, i[:, None] + 1)[:, 0]
+    phi0, phi1 = table[p, 1, i], table[p, 1, i + 1]
     phi = phi0 + (tau - i).clamp(0, 1) * (phi1 - phi0)
     c = phi.cos() / rho
     return torch.stack([u[..., 0] * c, u[..., 1] * c, phi.sin()], -1)
@@ -350,7 +349,8 @@ class TorchRenderer:
             py = self.image_size / 2 - fpx * ce[..., 1] / depth
             pr = fpx * rad / (depth - rad).clamp(min=1e-3)
             box = torch.stack([(px - pr).amin(-1), (py - pr).amin(-1), (px + pr).amax(-1), (py + pr).amax(-1)], -1)
-        return dict(o=o, B=B, Q=Q, box=box, fit=fit)
+            discs = torch.stack([px, py, pr], -1)                                          # (N, K, Q, 2, 3)
+        return dict(o=o, B=B, Q=Q, box=box, discs=discs, fit=fit)
 
     def _pairs(self, geo, margin: float = 0.25, pieces: bool = True):
         """Every (pose, view, solid, pixel) whose pixel meets a projected box of the solid, flattened:
@@ -375,10 +375,24 @@ class TorchRenderer:
         w = wh[inst, 0]
         row = local // w
         lo = lo.reshape(-1, 2).long()[inst]
+        x, y = lo[:, 0] + local - row * w, lo[:, 1] + row
         if pieces:
+            inst, x, y = self._near_piece(geo, inst, x, y, reach=margin + 0.45)
             Qn = box.shape[2]
             inst = inst // Qn * self.solids.num + self.solids.piece_solid.to(box.device)[inst % Qn]
-        return inst, lo[:, 0] + local - row * w, lo[:, 1] + row
+        return inst, x, y
+
+    def _near_piece(self, geo, inst, x, y, reach: float):
+        """Keep the pairs whose pixel centre is within ``reach`` pixels of the piece's projected outline,
+        taken as the two end discs joined by their tangents: a box's corners are mostly empty (diagonal
+        limbs). ``reach`` covers the pixel's samples (0.4 px from its centre) and the discs' rounding."""
+        a, b = geo["discs"].reshape(-1, 2, 3)[inst].unbind(1)                       # (T, 3) each
+        cx, cy = x + 0.5 - a[:, 0], y + 0.5 - a[:, 1]
+        ex, ey = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
+        tau = ((cx * ex + cy * ey) / (ex * ex + ey * ey).clamp(min=1e-9)).clamp(0, 1)
+        gap2 = (cx - tau * ex) ** 2 + (cy - tau * ey) ** 2
+        keep = (gap2 <= (a[:, 2] + tau * (b[:, 2] - a[:, 2]) + reach) ** 2).nonzero().squeeze(1)
+        return inst[keep], x[keep], y[keep]
 
     def _ray_dirs(self, geo, inst, x, y, offsets):
         """Canonical directions ``3 x (T, R)`` of the rays through pixels ``(x, y)`` at sample
@@ -419,7 +433,7 @@ class TorchRenderer:
         sol = self.solids
         prm = [x.to(u)[p] for x in (sol.r0, sol.r1, sol.L, sol.sin)]
         nc = torch.where(sol.smooth.to(u.device)[p, None], _cone_normal(u, *prm),
-                         _mesh_normal(u, prm[2], sol.profile.to(u)[p]))
+                         _mesh_normal(u, prm[2], sol.profile.to(u), p))
         nw = (geo["Q"][n_, p].transpose(-1, -2) @ nc[..., None]).squeeze(-1)
         v = -(self._R.to(u)[k_] @ dcam[..., None]).squeeze(-1)
         F = torch.nn.functional
