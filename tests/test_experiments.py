@@ -130,7 +130,7 @@ def test_realism_stats_on_known_motions():
 
 
 def test_completion_report_on_the_held_out_clips(tmp_path):
-    """Measured with the shipped lite motion model (metres, gaps 5/10/20/30): model 0.089/0.127/0.158/0.168,
+    """Measured with the shipped lite motion model (metres, gaps 5/10/20/30): model 0.082/0.118/0.149/0.162,
     interpolation 0.037/0.074/0.116/0.142 -- the model loses at every gap (notebook 04 says why)."""
     rep = ex.run_experiment("completion", out=tmp_path / "c.json", progress=False)
     rows = {r["gap"]: r for r in rep["rows"]}
