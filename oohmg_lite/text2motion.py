@@ -20,6 +20,11 @@ the notebooks call:
 - :func:`pose_variety` -- how different a motion's frames are from each other: the number behind "a
   motion filled with similar poses".
 
+**Any length** (up to ``MAX_SECONDS``; a deviation: the paper's motions fit the model's window). Past one
+window (60 frames, 3 s at 20 fps) a motion is completed window by window (``motion.complete_long``), each
+window conditioned on the frames already made; keys may sit anywhere on the timeline, and
+:func:`text_prompts` repeats a text's pose in the middle of every 3-s stretch.
+
 **Root orientation.** A key frame always gives the motion model its 21 body joints. It also gives the
 root orientation (the pelvis's tilt; heading is not part of the representation) only when the key says
 so (``prompts.Key.use_root``): poses a user passes do, generated poses (texts, the initial pose) do not,
