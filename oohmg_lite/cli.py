@@ -284,6 +284,8 @@ def cmd_motion(a) -> None:
         jobs = [{"text": t} for t in _read_texts(a)]
     if a.method != "oohmg" and a.seed is not None:
         raise OohmgError(f"--seed works with --method oohmg only: {a.method} has no latent to sample")
+    if a.method != "oohmg" and a.no_initial_pose:
+        raise OohmgError(f"--no-initial-pose works with --method oohmg only: {a.method} never adds an initial pose")
     outputs = _motion_outputs(a, len(jobs))
     torch.manual_seed(0)
     if a.method == "oohmg":
@@ -565,7 +567,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--fps", type=float, default=MODEL_FPS)
     s.add_argument("--seed", type=_seed, default=None,
                    help="oohmg only: sample the motion latent with this seed (default: latent 0, the paper's inference)")
-    s.add_argument("--no-initial-pose", action="store_true", help="leave out the prior's initial pose at frame 0 (oohmg; the baselines never add one)")
+    s.add_argument("--no-initial-pose", action="store_true", help="leave out the prior's initial pose at frame 0 (--method oohmg only; the baselines never add one)")
     s.add_argument("--method", choices=MOTION_METHODS, default="oohmg")
     s.add_argument("--jsonl", action="store_true", help="one JSON object per motion (the default output)")
     s.add_argument("--bvh", metavar="FILE", help="also write BVH (FILE_0.bvh, FILE_1.bvh... for several)")

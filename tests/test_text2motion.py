@@ -298,9 +298,10 @@ def test_cli_long_motion_and_limit(tmp_path, capsys):
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and err.startswith("error:")
         assert not bvh.exists()
-    assert cli.main(["motion", "kick", "--frames", "1801", "--fps", "30", "--no-initial-pose",
-                     "--method", "interpolation"]) == 0
+    assert cli.main(["motion", "kick", "--frames", "1801", "--fps", "30", "--method", "interpolation"]) == 0
     capsys.readouterr()
+    assert cli.main(["motion", "kick", "--no-initial-pose", "--method", "interpolation"]) == 2
+    assert "--no-initial-pose works with --method oohmg only" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         cli.main(["motion", "--help"])
     assert f"at most {t2m.MAX_SECONDS:g} s" in capsys.readouterr().out.replace("\n", " ").replace("  ", " ")
