@@ -331,8 +331,6 @@ def train_text2pose(config: Text2PoseConfig | str | None = None, mode: str | Non
 
 
 def _train(config, out, tpa, prior, texts, bank, progress, register, evaluate, cache_dir, ckpt_path):
-    from .tpa import _device
-
     clock = time.time()
     if tpa is None:
         from .tpa import load_tpa
@@ -355,7 +353,7 @@ def _train(config, out, tpa, prior, texts, bank, progress, register, evaluate, c
             texts = caption_texts(bank.poses, config.captions_per_pose, config.seed)
         if not texts:
             raise OohmgError("the text modes need at least one text")
-        train.init_distributed(_device(config.device))
+        train.init_distributed(train.resolve_device(config.device))
         if train.is_main():  # under torchrun rank 0 encodes and caches; the others read the cache
             text_features_cached(tpa, list(texts), cache_dir)
         train.barrier()
@@ -383,7 +381,7 @@ def _train(config, out, tpa, prior, texts, bank, progress, register, evaluate, c
     hist = train.fit(model, batch_fn, loss_fn, steps=config.steps, lr=config.lr, batch_size=config.batch_size,
                      weight_decay=config.weight_decay, grad_clip=1.0, ckpt_path=ckpt_path, config=config,
                      progress=progress, seed=config.seed, desc=f"text2pose ({config.mode}, {config.loss})",
-                     device=_device(config.device), log_every=max(1, min(100, config.steps // 20)))
+                     device=train.resolve_device(config.device), log_every=max(1, min(100, config.steps // 20)))
     model.eval().requires_grad_(False)
     model.cpu()
     tpa.cpu()

@@ -261,13 +261,6 @@ def new_poses(config: TPAConfig, bank_poses: torch.Tensor, prior) -> tuple[torch
     return torch.cat(parts), np.array(labels)
 
 
-def _device(name: str) -> torch.device:
-    """``"auto"`` -> CUDA when present, else the CPU; otherwise the named device."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
-
-
 def _split(n: int, fraction: float, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
     """(train indices, held-out indices) of ``n`` items, at least one held out when ``fraction > 0``."""
     perm = torch.randperm(n, generator=torch.Generator().manual_seed(seed))
@@ -333,7 +326,7 @@ def _train_tpa(config, out, teacher, bank, prior, progress, register, cache_dir,
                 rows = torch.from_numpy(np.flatnonzero(extra_labels == lab))
                 out[rows] = pipeline_features_cached(teacher, extra[rows], Path(cache_dir))
             return out
-        train.init_distributed(_device(config.device))
+        train.init_distributed(train.resolve_device(config.device))
         if train.is_main():
             extra_feats = features()
         train.barrier()
@@ -362,7 +355,7 @@ def _train_tpa(config, out, teacher, bank, prior, progress, register, cache_dir,
 
     hist = train.fit(model, batch_fn, loss_fn, steps=config.steps, lr=config.lr, batch_size=config.batch_size,
                      weight_decay=config.weight_decay, grad_clip=1.0, ckpt_path=ckpt_path, config=config,
-                     progress=progress, seed=config.seed, desc="tpa", device=_device(config.device),
+                     progress=progress, seed=config.seed, desc="tpa", device=train.resolve_device(config.device),
                      log_every=max(1, min(100, config.steps // 20)))
     model.eval().requires_grad_(False)
     model.cpu()

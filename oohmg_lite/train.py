@@ -101,10 +101,13 @@ def cleanup() -> None:
         dist.destroy_process_group()
 
 
-def _resolve_device(model: nn.Module, device, world: int) -> torch.device:
-    """None: where the model is; "auto": CUDA if present. Under torchrun a CUDA rank uses cuda:LOCAL_RANK."""
+def resolve_device(device: str | torch.device | None = None, model: nn.Module | None = None,
+                   world: int = 1) -> torch.device:
+    """The device a stage runs on. None: where ``model`` is (the CPU without one); ``"auto"``: CUDA when
+    present, else the CPU; otherwise the named device. Under torchrun (``world > 1``) a CUDA rank uses
+    ``cuda:LOCAL_RANK``. Asking for CUDA that PyTorch cannot see is an ``OohmgError``."""
     if device is None:
-        p = next(model.parameters(), None)
+        p = next(model.parameters(), None) if model is not None else None
         dev = p.device if p is not None else torch.device("cpu")
     elif device == "auto":
         dev = torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -243,7 +246,7 @@ def fit(model: nn.Module,
         raise OohmgError(f"fit needs steps, batch_size, log_every, ckpt_every >= 1 and lr > 0; got steps={steps}, "
                          f"batch_size={batch_size}, lr={lr}, log_every={log_every}, ckpt_every={ckpt_every}")
     rank, world = get_dist()
-    device = _resolve_device(model, device, world)
+    device = resolve_device(device, model, world)
     rank, world = init_distributed(device)
     if batch_size % world:
         raise OohmgError(f"batch_size={batch_size} must be a multiple of the {world} processes")
