@@ -416,10 +416,10 @@ def train_teacher(config: TeacherConfig | str = "lite", quick: bool = False, out
 
 
 def split(cfg: TeacherConfig, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Sorted training and held-out pose indices (a seeded random ``val_fraction``)."""
-    perm = np.random.default_rng(cfg.seed + 1).permutation(n)
-    n_val = max(8, int(round(cfg.val_fraction * n)))
-    return np.sort(perm[n_val:]), np.sort(perm[:n_val])
+    """Sorted training and held-out pose indices: ``train.holdout_split`` of a seeded random
+    ``val_fraction``, at least 8 held out (the retrieval report needs a few)."""
+    from .train import holdout_split
+    return holdout_split(n, cfg.val_fraction, np.random.default_rng(cfg.seed + 1), at_least=8)
 
 
 def make_captions(cfg: TeacherConfig, poses, labels, train_idx, val_idx):

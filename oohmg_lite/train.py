@@ -159,6 +159,23 @@ def to_device(batch: Any, device: torch.device) -> Any:
     return batch
 
 
+def holdout_split(n: int, fraction: float, rng: torch.Generator | np.random.Generator,
+                  at_least: int = 1) -> tuple:
+    """``(train, held_out)``: the sorted indices of ``n`` items, split by a random permutation drawn from
+    ``rng``, whose first ``round(fraction * n)`` items (at least ``at_least``, never all) are held out.
+
+    ``rng`` is a ``torch.Generator`` (the indices come back as tensors) or a NumPy ``Generator`` (arrays):
+    each stage keeps the generator its shipped weights were split with (``tpa._split``,
+    ``teacher_train.split``), so that the poses it held out stay held out.
+    """
+    k = min(n - 1, max(at_least, int(round(fraction * n)))) if n > 1 else 0
+    if isinstance(rng, torch.Generator):
+        perm = torch.randperm(n, generator=rng)
+        return perm[k:].sort().values, perm[:k].sort().values
+    perm = rng.permutation(n)
+    return np.sort(perm[k:]), np.sort(perm[:k])
+
+
 # ----------------------------------------------------------------------------------------------------
 # Plain configs (what ``torch.load(weights_only=True)`` accepts)
 
