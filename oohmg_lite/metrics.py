@@ -35,27 +35,15 @@ import torch
 import torch.nn.functional as F
 
 from .errors import OohmgError
+from .retrieval import _poses, pipeline_features  # noqa: F401 (re-exported: notebook 05 calls it from here)
 from .rotations import axis_angle_to_rotation_6d
 from .skeleton import NUM_BODY_JOINTS, NUM_JOINTS, forward_kinematics
+from .train import recall_at
 
 DEFAULT_KS = (1, 5, 10)
 
 
 # ---------------------------------------------------------------------------------------------- checks
-def _poses(poses, what: str = "poses") -> torch.Tensor:
-    """``(N, 24, 3)`` axis-angle -> float32 tensor, or OohmgError."""
-    if not isinstance(poses, torch.Tensor):
-        try:
-            poses = torch.as_tensor(poses, dtype=torch.float32)
-        except (TypeError, ValueError, RuntimeError):
-            raise OohmgError(f"{what} must be a (N, 24, 3) axis-angle tensor, got {type(poses).__name__}") from None
-    if poses.dim() != 3 or poses.shape[1:] != (NUM_JOINTS, 3) or poses.shape[0] == 0:
-        raise OohmgError(f"{what} must have shape (N, 24, 3) with N >= 1, got {tuple(poses.shape)}")
-    if not torch.isfinite(poses).all():
-        raise OohmgError(f"{what} contain NaN or infinite values")
-    return poses.detach().float().cpu()
-
-
 def _feats(f, what: str, n: int | None = None) -> torch.Tensor:
     """``(N, D)`` features -> unit float32 rows, or OohmgError."""
     if not isinstance(f, torch.Tensor) or f.dim() != 2 or f.shape[0] == 0:
@@ -92,11 +80,6 @@ def root_relative_joints(poses: torch.Tensor) -> torch.Tensor:
 
 
 # ============================================================================================ text-to-pose
-def pipeline_features(poses, teacher, batch_size: int = 64) -> torch.Tensor:
-    """``(N, 24, 3)`` -> ``(N, D)``: the teacher's original pipeline (renders 5 views; ~25 poses/s)."""
-    return _feats(teacher.original_pipeline(_poses(poses), batch_size=batch_size), "pipeline features")
-
-
 @dataclass
 class TeacherScore:
     """``mean``: the CLIP score; ``per_item (N,)``: cos(text_i, pipeline(pose_i)); the features used."""
@@ -240,22 +223,12 @@ def cycle_loss(poses, text_feats: torch.Tensor, config: CycleConfig | None = Non
                            n_train=len(tr), n_val=n_val, seconds=time.perf_counter() - t0)
 
 
-def _retrieval_hits(sim: torch.Tensor, ks: Sequence[int]) -> dict[int, float]:
-    """``sim (N, N)``, the right item of row i being column i -> {K: fraction of rows whose right item is
-    among the K most similar}. Ties are broken uniformly at random, in expectation: with ``g`` items
-    strictly above the right one and ``e`` others equal to it, P(hit) = clamp((K - g) / (e + 1), 0, 1).
-    So identical candidates score chance level (K / N), neither 0 nor 1."""
-    own = sim.diagonal()[:, None]
-    greater = (sim > own).sum(1).double()
-    ties = ((sim == own).sum(1) - 1).double()
-    return {k: float(((k - greater) / (ties + 1)).clamp(0, 1).mean()) for k in ks}
-
-
 def topk_r_precision(text_feats: torch.Tensor, pose_feats: torch.Tensor, ks: Sequence[int] = DEFAULT_KS) -> dict:
     """The paper's **TopK** for poses, CLIP-R-precision (Park et al. 2021) as the kit reads it: for each
     text, rank *all* N generated poses by the teacher's similarity (cosine of ``text_feats (N, D)`` and the
     poses' pipeline features ``pose_feats (N, D)``); a hit when the text's own pose (row i <-> pose i) is
     among the top K. Returns ``{"top1": ..., "top5": ..., ...}``, fractions in [0, 1]; chance is K / N.
+    Ties are broken at random, in expectation (``train.recall_at``): identical poses score chance.
     (Park et al. rank one image's true caption among 99 random ones; with N texts in a test set, the kit
     uses all N, so TopK of different test-set sizes are not comparable.)"""
     ks = _ks(ks)
@@ -263,7 +236,7 @@ def topk_r_precision(text_feats: torch.Tensor, pose_feats: torch.Tensor, ks: Seq
     pf = _feats(pose_feats, "pose_feats", len(tf))
     if tf.shape[1] != pf.shape[1]:
         raise OohmgError(f"text_feats ({tf.shape[1]}-d) and pose_feats ({pf.shape[1]}-d) differ in size")
-    return {f"top{k}": v for k, v in _retrieval_hits(tf @ pf.T, ks).items()}
+    return recall_at(tf @ pf.T, ks, name="top")
 
 
 # ========================================================================================== text-to-motion
@@ -361,7 +334,7 @@ def motion_topk(text_feats: torch.Tensor, motion_pose_feats: Sequence[torch.Tens
         raise OohmgError(f"{len(tf)} texts but {len(motion_pose_feats)} motions: one motion per text")
     best = torch.stack([(tf @ _feats(m, f"motion_pose_feats[{i}]").T).max(1).values
                         for i, m in enumerate(motion_pose_feats)], 1)  # (texts, motions)
-    return {f"top{k}": v for k, v in _retrieval_hits(best, ks).items()}
+    return recall_at(best, ks, name="top")
 
 
 def pose_distances(a: torch.Tensor, b: torch.Tensor, space: str = "joints") -> torch.Tensor:

@@ -31,6 +31,8 @@ import torch.nn.functional as F
 
 from .assets import REPO_ROOT
 from .errors import OohmgError
+from .skeleton import NUM_JOINTS
+from .train import recall_at
 
 PARAPHRASES = REPO_ROOT / "tests" / "data" / "paraphrases.jsonl"
 
@@ -50,10 +52,8 @@ def _feats(x, what: str) -> torch.Tensor:
 
 def recall_at_k(text_feats: torch.Tensor, pose_feats: torch.Tensor, ks=(1, 5)) -> dict[str, float]:
     """Text i's right pose is pose i: ``(N, D)`` and ``(N, D)`` -> ``{"R@k": fraction of texts whose pose
-    ranks in the top k of all N}``. Chance is ``k / N``. The ranking is ``teacher_train.recall_at``'s (a
-    tie with the right pose counts for it), so these are the numbers the training report gives."""
-    from .teacher_train import recall_at
-
+    ranks in the top k of all N}``. Chance is ``k / N``. The ranking is ``train.recall_at``'s (ties broken
+    at random, in expectation), the one the teacher's training report gives."""
     t, p = _feats(text_feats, "text_feats"), _feats(pose_feats, "pose_feats")
     if t.shape != p.shape:
         raise OohmgError(f"text_feats {tuple(t.shape)} and pose_feats {tuple(p.shape)} must pair row by row")
@@ -81,11 +81,28 @@ def heldout_set(config="lite") -> tuple[torch.Tensor, list[str], np.ndarray]:
     return poses[rows], list(texts), labels[rows]
 
 
+def _poses(poses, what: str = "poses") -> torch.Tensor:
+    """``(N, 24, 3)`` axis-angle -> float32 tensor, or OohmgError."""
+    if not isinstance(poses, torch.Tensor):
+        try:
+            poses = torch.as_tensor(poses, dtype=torch.float32)
+        except (TypeError, ValueError, RuntimeError):
+            raise OohmgError(f"{what} must be a (N, 24, 3) axis-angle tensor, got {type(poses).__name__}") from None
+    if poses.dim() != 3 or poses.shape[1:] != (NUM_JOINTS, 3) or poses.shape[0] == 0:
+        raise OohmgError(f"{what} must have shape (N, 24, 3) with N >= 1, got {tuple(poses.shape)}")
+    if not torch.isfinite(poses).all():
+        raise OohmgError(f"{what} contain NaN or infinite values")
+    return poses.detach().float().cpu()
+
+
 @torch.no_grad()
-def pipeline_features(teacher, poses: torch.Tensor, batch_size: int = 64) -> torch.Tensor:
-    """``teacher.original_pipeline`` in chunks of ``batch_size`` (quietly: no progress bar) -> ``(N, D)``."""
-    return torch.cat([teacher.original_pipeline(poses[s:s + batch_size], batch_size=batch_size)
-                      for s in range(0, len(poses), batch_size)])
+def pipeline_features(poses, teacher, batch_size: int = 64) -> torch.Tensor:
+    """``(N, 24, 3)`` -> ``(N, D)`` unit features: the teacher's original pipeline (renders 5 views of every
+    pose; ~25 poses/s), in chunks of ``batch_size``, quietly (no progress bar). ``metrics`` re-exports it."""
+    poses = _poses(poses)
+    feats = torch.cat([teacher.original_pipeline(poses[s:s + batch_size], batch_size=batch_size)
+                       for s in range(0, len(poses), batch_size)])
+    return _feats(feats, "pipeline features")
 
 
 def heldout_retrieval(teacher, config="lite", max_poses: int | None = None) -> dict:
@@ -104,11 +121,11 @@ def heldout_retrieval(teacher, config="lite", max_poses: int | None = None) -> d
             raise OohmgError(f"max_poses must be at least 2, got {max_poses}")
         pick = np.linspace(0, len(poses) - 1, num=min(max_poses, len(poses))).round().astype(int)
         poses, texts = poses[pick], [texts[i] for i in pick]
-    txt = teacher.encode_text(texts)
-    img = pipeline_features(teacher, poses)
+    txt = _feats(teacher.encode_text(texts), "text features")
+    img = pipeline_features(poses, teacher)
     n = len(texts)
-    out = {"n": n, **{f"text->pose {k}": v for k, v in recall_at_k(txt, img).items()},
-           **{f"pose->text {k}": v for k, v in recall_at_k(img, txt).items()},
+    out = {"n": n, **{f"text->pose {k}": v for k, v in recall_at(txt @ img.T).items()},
+           **{f"pose->text {k}": v for k, v in recall_at(img @ txt.T).items()},
            "chance R@1": 1 / n, "chance R@5": min(1.0, 5 / n)}
     out["seconds"] = time.perf_counter() - t0
     return out
@@ -257,10 +274,10 @@ def pipeline_rate(teacher, poses: torch.Tensor, repeats: int = 3) -> float:
     if repeats < 1:
         raise OohmgError(f"repeats must be at least 1, got {repeats}")
     poses = torch.as_tensor(poses, dtype=torch.float32)
-    pipeline_features(teacher, poses[:1])  # warm-up: the GL context and the first allocations
+    pipeline_features(poses[:1], teacher)  # warm-up: the GL context and the first allocations
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        pipeline_features(teacher, poses)
+        pipeline_features(poses, teacher)
         times.append(time.perf_counter() - t0)
     return len(poses) / statistics.median(times)

@@ -35,6 +35,7 @@ import torch.nn.functional as F
 from .assets import REPO_ROOT, assets_dir, atomic_save, atomic_write, register_asset
 from .errors import OohmgError
 from .teacher import BANK, CHECKPOINT, MiniArch, MiniTeacher
+from .train import recall_at  # the report's Recall@K; re-exported: it lived here
 
 CACHE_DIR = REPO_ROOT / "cache" / "teacher"
 
@@ -267,12 +268,6 @@ def clip_loss(logits: torch.Tensor, text_ids: torch.Tensor) -> torch.Tensor:
     target = same / same.sum(1, keepdim=True)
     return 0.5 * (torch.sum(-target * F.log_softmax(logits, 1), 1).mean()
                   + torch.sum(-target * F.log_softmax(logits.T, 1), 1).mean())
-
-
-def recall_at(sim: torch.Tensor, ks=(1, 5)) -> dict[str, float]:
-    """``sim`` ``(Q, N)`` with the right answer of query i at column i -> {"R@k": fraction}."""
-    rank = (sim > sim.diagonal()[:, None]).sum(1)
-    return {f"R@{k}": float((rank < k).float().mean()) for k in ks}
 
 
 @torch.no_grad()

@@ -159,6 +159,9 @@ def to_device(batch: Any, device: torch.device) -> Any:
     return batch
 
 
+# ----------------------------------------------------------------------------------------------------
+# Held-out data: the split, and the recall a stage reports on it
+
 def holdout_split(n: int, fraction: float, rng: torch.Generator | np.random.Generator,
                   at_least: int = 1) -> tuple:
     """``(train, held_out)``: the sorted indices of ``n`` items, split by a random permutation drawn from
@@ -174,6 +177,21 @@ def holdout_split(n: int, fraction: float, rng: torch.Generator | np.random.Gene
         return perm[k:].sort().values, perm[:k].sort().values
     perm = rng.permutation(n)
     return np.sort(perm[k:]), np.sort(perm[:k])
+
+
+def recall_at(sim: torch.Tensor, ks=(1, 5), name: str = "R@") -> dict[str, float]:
+    """Recall@K of a ``(Q, N)`` similarity matrix whose right answer for query i is column i:
+    ``{f"{name}{k}": fraction of the queries whose answer ranks in the top k}``; chance is ``k / N``.
+
+    Ties are broken uniformly at random, in expectation: with ``g`` columns strictly above the right one
+    and ``e`` others equal to it, P(hit) = clamp((k - g) / (e + 1), 0, 1). So identical candidates score
+    chance level, neither 0 nor 1; without ties it is the plain count of answers ranked in the top k.
+    (The teacher's training report, ``retrieval.recall_at_k`` and ``metrics``' TopK all rank with it.)
+    """
+    own = sim.diagonal()[:, None]
+    greater = (sim > own).sum(1).double()
+    ties = ((sim == own).sum(1) - 1).double()
+    return {f"{name}{k}": float(((k - greater) / (ties + 1)).clamp(0, 1).mean()) for k in ks}
 
 
 # ----------------------------------------------------------------------------------------------------

@@ -245,3 +245,41 @@ def test_nonfinite_lr_and_other_config_refused(tmp_path, monkeypatch):
     # same shapes, another loss weight: resuming would mix two runs
     with pytest.raises(OohmgError, match=r"config.kl: checkpoint 0.1 vs now 0.2.*delete the checkpoint"):
         train.fit(small_net(), regression_batch, mse, ckpt_path=ckpt, config={"hidden": 32, "kl": 0.2}, **kw)
+
+
+# ---------------------------------------------------------------------------------------------
+# Stage helpers: the device, the held-out split, the recall a stage reports
+# ---------------------------------------------------------------------------------------------
+
+def test_resolve_device():
+    net = torch.nn.Linear(2, 2)
+    assert train.resolve_device() == torch.device("cpu")
+    assert train.resolve_device(None, net) == torch.device("cpu")       # where the model is
+    assert train.resolve_device("cpu") == torch.device("cpu")
+    assert train.resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
+    if not torch.cuda.is_available():
+        with pytest.raises(OohmgError, match="no CUDA GPU"):
+            train.resolve_device("cuda")
+
+
+def test_holdout_split_rule_and_generators():
+    import numpy as np
+    tr, va = train.holdout_split(100, 0.1, torch.Generator().manual_seed(0))
+    assert isinstance(tr, torch.Tensor) and len(va) == 10 and len(tr) == 90
+    assert sorted(tr.tolist() + va.tolist()) == list(range(100)) and tr.tolist() == sorted(tr.tolist())
+    tr, va = train.holdout_split(100, 0.1, np.random.default_rng(0))
+    assert isinstance(tr, np.ndarray) and len(va) == 10 and sorted([*tr, *va]) == list(range(100))
+    assert len(train.holdout_split(100, 0.001, np.random.default_rng(0), at_least=8)[1]) == 8  # a minimum
+    assert len(train.holdout_split(5, 0.5, np.random.default_rng(0), at_least=8)[0]) == 1     # never all
+    assert len(train.holdout_split(100, 0.0, torch.Generator(), at_least=0)[1]) == 0
+    a = train.holdout_split(50, 0.2, torch.Generator().manual_seed(3))
+    b = train.holdout_split(50, 0.2, torch.Generator().manual_seed(3))
+    assert all(torch.equal(x, y) for x, y in zip(a, b))                                     # seeded
+
+
+def test_recall_at_counts_and_breaks_ties_at_random_in_expectation():
+    sim = torch.eye(4)
+    assert train.recall_at(sim, (1, 2)) == {"R@1": 1.0, "R@2": 1.0}
+    assert train.recall_at(-sim, (1, 3, 4)) == {"R@1": 0.0, "R@3": 0.0, "R@4": 1.0}     # own answer last
+    # every candidate equal: chance level k / N, neither 0 nor 1
+    assert train.recall_at(torch.ones(4, 4), (1, 2), name="top") == {"top1": 0.25, "top2": 0.5}
