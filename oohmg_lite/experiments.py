@@ -460,35 +460,46 @@ def completion_report(model=None, gaps=(5, 10, 20, 30)) -> dict:
     (``motion.complete_long``). Errors are ``motion.body_error`` (mean per-joint position error of the body
     without its root, metres) over the frames that are not keys, pooled over clips.
 
-    Returns ``{"rows": [{"gap", "model_m", "interpolation_m", "model_over_interpolation", "frames"}],
-    "realism": {"mocap": ..., "gap<g>": {"model": ..., "interpolation": ...}}, "clips": [...]}``
-    (``realism_stats`` of the world joints; the interpolation also interpolates the root channels).
+    Two baselines, so that what the model's base buys is told from what its learned residual buys:
+    ``interpolation_m`` (linear, what the generator's residual starts from unless ``cubic_base``) and
+    ``cubic_m`` (Catmull-Rom through the same keys, ``motion.interpolate_known(cubic=True)``).
+    ``model_key_m``: the model's error at the keys themselves (0 when it reproduces its prompt).
+
+    Returns ``{"rows": [{"gap", "model_m", "interpolation_m", "cubic_m", "model_over_interpolation",
+    "model_key_m", "frames"}], "realism": {"mocap": ..., "gap<g>": {"model": ..., "interpolation": ...,
+    "cubic": ...}}, "clips": [...]}`` (``realism_stats`` of the world joints; the baselines interpolate the
+    root channels too).
     """
     from .motion import (_interpolate_keys, body_error, complete_long, feature_joints, frame_mask_to_features,
-                         load_motion_model)
+                         interpolate_known, load_motion_model)
     model = model or load_motion_model()
     fps = model.config.fps
     names, clips = heldout_clips(model)
     rows, realism = [], {"mocap": realism_stats([feature_joints(f, fps) for f in clips], fps)}
     for g in gaps:
-        err_m, err_i, joints_m, joints_i = [], [], [], []
+        err = {"model": [], "interpolation": [], "cubic": [], "key": []}
+        joints = {"model": [], "interpolation": [], "cubic": []}
         for f in clips:
             T = len(f)
             keys = sorted(set(range(0, T, int(g))) | {T - 1})
             fm = torch.zeros(T, dtype=torch.bool)
             fm[keys] = True
-            pred = complete_long(model, f[None], frame_mask_to_features(fm[None]))[0]
-            interp = _interpolate_keys(f, keys)
-            err_m.append(body_error(pred, f)[~fm])
-            err_i.append(body_error(interp, f)[~fm])
-            joints_m.append(feature_joints(pred, fps))
-            joints_i.append(feature_joints(interp, fps))
-        m, i = float(torch.cat(err_m).mean()), float(torch.cat(err_i).mean())
-        rows.append({"gap": int(g), "model_m": m, "interpolation_m": i, "model_over_interpolation": m / i,
-                     "frames": int(sum(len(e) for e in err_m))})
-        realism[f"gap{g}"] = {"model": realism_stats(joints_m, fps), "interpolation": realism_stats(joints_i, fps)}
+            made = {"model": complete_long(model, f[None], frame_mask_to_features(fm[None]))[0],
+                    "interpolation": _interpolate_keys(f, keys),
+                    "cubic": interpolate_known(f[None], fm[None, :, None].expand(1, T, f.shape[-1]), cubic=True)[0][0]}
+            for k, pred in made.items():
+                e = body_error(pred, f)
+                err[k].append(e[~fm])
+                joints[k].append(feature_joints(pred, fps))
+            err["key"].append(body_error(made["model"], f)[fm])
+        m, i, c, k = (float(torch.cat(err[n]).mean()) for n in ("model", "interpolation", "cubic", "key"))
+        rows.append({"gap": int(g), "model_m": m, "interpolation_m": i, "cubic_m": c,
+                     "model_over_interpolation": m / i, "model_key_m": k,
+                     "frames": int(sum(len(e) for e in err["model"]))})
+        realism[f"gap{g}"] = {n: realism_stats(j, fps) for n, j in joints.items()}
     return {"rows": rows, "realism": realism, "clips": names,
-            "metric": "mean per-joint body position error (m) at the frames between keys; latent 0"}
+            "metric": "mean per-joint body position error (m) at the frames between keys (model_key_m: at the "
+                      "keys); latent 0"}
 
 
 def markdown_table(rows: list[dict], columns: list[str] | None = None, digits: int = 4) -> str:

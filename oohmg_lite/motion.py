@@ -205,25 +205,67 @@ def standing_height(feats: torch.Tensor, root_known: torch.Tensor | None = None)
     return SOLE - forward_kinematics(R)[..., 1].min(-1).values
 
 
-def interpolate_known(x: torch.Tensor, known: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Each feature interpolated linearly in time between the frames where it is known, held before the
-    first and after the last: ``x (N, T, F)``, ``known (N, T, F)`` bool -> ``(interp (N, T, F), defined
-    (N, T, F) bool)``; ``defined`` is False (and ``interp`` 0) for a feature known at no frame of a sample.
+def _key_neighbours(known: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``known (N, T, F)`` bool -> the last key at or before each frame (-1: none) and the first at or
+    after it (T: none), ``(N, T, F)`` long each."""
+    N, T, F = known.shape
+    t = torch.arange(T, device=known.device)[None, :, None].expand(N, T, F)
+    prev = torch.where(known, t, torch.full_like(t, -1)).cummax(1).values
+    nxt = torch.where(known, t, torch.full_like(t, T)).flip(1).cummin(1).values.flip(1)
+    return prev, nxt
 
-    What the generator starts from (see ``MaskedMotionModel.generate``). Linear interpolation of 6D
-    rotations is a rotation after ``rotation_6d_to_matrix``'s Gram-Schmidt, close to slerp for the gaps of
-    a prompt; it also commutes with the normalisation, so it can be done on normalised features."""
+
+def interpolate_known(x: torch.Tensor, known: torch.Tensor, cubic: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each feature interpolated in time between the frames where it is known, held before the first and
+    after the last: ``x (N, T, F)``, ``known (N, T, F)`` bool -> ``(interp (N, T, F), defined (N, T, F)
+    bool)``; ``defined`` is False (and ``interp`` 0) for a feature known at no frame of a sample.
+
+    Linear by default; ``cubic``: a Catmull-Rom spline (cubic Hermite, each key's tangent the slope between
+    its two neighbouring keys, one-sided at the ends), which passes through the same keys with a velocity
+    continuous at them -- linear interpolation's kinks are acceleration spikes at every key.
+
+    What the generator starts from (see ``MaskedMotionModel.generate``). Interpolated 6D rotations are
+    rotations after ``rotation_6d_to_matrix``'s Gram-Schmidt, close to slerp for the gaps of a prompt; the
+    interpolation is linear in the values, so it commutes with the normalisation."""
     N, T, F = x.shape
     t = torch.arange(T, device=x.device)[None, :, None].expand(N, T, F)
-    prev = torch.where(known, t, torch.full_like(t, -1)).cummax(1).values          # last key at or before t
-    nxt = torch.where(known, t, torch.full_like(t, T)).flip(1).cummin(1).values.flip(1)  # first at or after
+    prev, nxt = _key_neighbours(known)
     defined = (prev >= 0) | (nxt < T)
     a = torch.where(prev >= 0, prev, nxt).clamp(0, T - 1)
     b = torch.where(nxt < T, nxt, prev).clamp(0, T - 1)
     xa, xb = x.gather(1, a), x.gather(1, b)
     w = ((t - a) / (b - a).clamp(min=1)).clamp(0, 1).to(x.dtype)
-    interp = torch.where(defined, xa + w * (xb - xa), torch.zeros_like(x))
-    return interp, defined
+    if not cubic:
+        interp = xa + w * (xb - xa)
+    else:
+        # the keys before a and after b (a itself / b itself where there is none)
+        before = torch.cat([torch.full_like(prev[:, :1], -1), prev[:, :-1]], 1)
+        after = torch.cat([nxt[:, 1:], torch.full_like(nxt[:, :1], T)], 1)
+        a0 = torch.where(before.gather(1, a) >= 0, before.gather(1, a), a).clamp(0, T - 1)
+        b1 = torch.where(after.gather(1, b) < T, after.gather(1, b), b).clamp(0, T - 1)
+        h = (b - a).to(x.dtype)
+        slope = lambda i, j: (x.gather(1, j) - x.gather(1, i)) / (j - i).clamp(min=1).to(x.dtype)  # noqa: E731
+        ma = torch.where(a0 < a, slope(a0, b), slope(a, b)) * h      # tangents, per unit of w
+        mb = torch.where(b1 > b, slope(a, b1), slope(a, b)) * h
+        w2, w3 = w * w, w * w * w
+        interp = (2 * w3 - 3 * w2 + 1) * xa + (w3 - 2 * w2 + w) * ma + (3 * w2 - 2 * w3) * xb + (w3 - w2) * mb
+    return torch.where(defined, interp, torch.zeros_like(x)), defined
+
+
+def key_bump(frames: torch.Tensor, ramp: int = 10) -> torch.Tensor:
+    """``(N, T)`` bool key frames -> ``(N, T)`` weights in [0, 1]: 0 at a key, rising (smoothstep, so with
+    zero slope at the key) to 1 halfway to the next key, or ``ramp`` frames past the first / last one.
+    The generator's residual is multiplied by it (``MotionConfig.residual_gate``): the keys stay exact and
+    the motion leaves them smoothly; the model can only add between them. All ones where no frame is a key."""
+    prev, nxt = _key_neighbours(frames[..., None])
+    prev, nxt = prev[..., 0], nxt[..., 0]
+    T = frames.shape[-1]
+    t = torch.arange(T, device=frames.device).expand_as(prev)
+    inner = (prev >= 0) & (nxt < T)
+    d = torch.minimum(torch.where(prev >= 0, t - prev, T), torch.where(nxt < T, nxt - t, T)).to(torch.float32)
+    half = torch.where(inner, (nxt - prev).to(torch.float32) / 2, torch.full_like(d, float(ramp)))
+    s = (d / half.clamp(min=1)).clamp(0, 1)
+    return torch.where(frames.any(-1, keepdim=True), s * s * (3 - 2 * s), torch.ones_like(s))
 
 
 # ------------------------------------------------------------------------------------------------- config
@@ -258,6 +300,10 @@ class MotionConfig:
     weight_decay: float = 0.0
     input_noise: float = 0.0    # std (normalised units) of the noise on the known entries the generator sees
     lambda_vel: float = 0.0     # weight of the frame-to-frame difference loss (smoothness)
+    residual_gate: bool = False  # multiply the residual of the given channels by key_bump (0 at the keys)
+    cubic_base: bool = False     # the residual's base: Catmull-Rom through the keys instead of linear
+    lambda_residual: float = 0.0  # weight of the mean squared residual: only move off the base where it pays
+    p_vel: float = 0.0           # probability that a sample's keys also give the root velocities (a key channel)
     seed: int = 0
 
     @classmethod
@@ -346,10 +392,10 @@ class MaskedMotionModel(nn.Module):
         return out[:, 0], out[:, 1]
 
     def generate(self, z: torch.Tensor, x: torch.Tensor, known: torch.Tensor,
-                 pad: torch.Tensor | None = None) -> torch.Tensor:
+                 pad: torch.Tensor | None = None, return_residual: bool = False):
         if pad is not None:  # a padded frame is never a key, whatever the caller's mask says
             known = known & ~pad[..., None]
-        base, defined = interpolate_known(x, known)
+        base, defined = interpolate_known(x, known, cubic=self.config.cubic_base)
         # Height is never given: start it from what the (interpolated) legs and root tilt say.
         has_body = defined[..., BODY].all(-1)
         raw = self.denormalise(torch.where(defined, base, torch.zeros_like(base)))
@@ -360,8 +406,14 @@ class MaskedMotionModel(nn.Module):
         defined[..., HEIGHT] = defined[..., HEIGHT] | has_body
         x_in = torch.where(defined, base, self.mask_token.to(x.dtype))
         flags = torch.stack([known[..., BODY].any(-1), known[..., ROOT].any(-1)], -1).to(x.dtype)
-        out = self.generator(torch.cat([x_in, flags], -1), prefix=self.latent_proj(z)[:, None], pad_mask=pad)
-        return base + out[:, 1:]   # base is 0 where nothing is known: predicted outright there
+        res = self.generator(torch.cat([x_in, flags], -1), prefix=self.latent_proj(z)[:, None], pad_mask=pad)[:, 1:]
+        if self.config.residual_gate:  # the given channels stay exact at their keys and leave them smoothly
+            g = key_bump(known[..., BODY].any(-1)).to(res.dtype)[..., None]
+            gate = torch.ones_like(res)
+            gate[..., :ROOT.stop] = torch.where(defined[..., :ROOT.stop], g, torch.ones_like(g))
+            res = res * gate
+        out = base + res   # base is 0 where nothing is known: predicted outright there
+        return (out, res) if return_residual else out
 
     def forward(self, x: torch.Tensor, known: torch.Tensor, pad: torch.Tensor | None = None,
                 zero_latent: torch.Tensor | None = None, input_noise: float = 0.0) -> dict:
@@ -374,7 +426,8 @@ class MaskedMotionModel(nn.Module):
         if zero_latent is not None:
             z = torch.where(zero_latent[:, None], torch.zeros_like(z), z)
         x_gen = x + input_noise * torch.randn_like(x) * known if input_noise > 0 else x
-        return {"pred": self.generate(z, x_gen, known, pad), "mu": mu, "logvar": logvar}
+        pred, res = self.generate(z, x_gen, known, pad, return_residual=True)
+        return {"pred": pred, "residual": res, "mu": mu, "logvar": logvar}
 
     # -- inference ----------------------------------------------------------------------------------------------
     @torch.no_grad()
@@ -529,9 +582,10 @@ class MotionVAE(MaskedMotionModel):
     def __init__(self, config: MotionConfig | None = None):
         super().__init__(config or MotionConfig.lite(vae=True))
 
-    def generate(self, z, x, known, pad=None):
+    def generate(self, z, x, known, pad=None, return_residual=False):
         x_in = torch.where(known, x, self.mask_token.to(x.dtype))
-        return self.generator(x_in, prefix=self.latent_proj(z)[:, None], pad_mask=pad)[:, 1:]
+        out = self.generator(x_in, prefix=self.latent_proj(z)[:, None], pad_mask=pad)[:, 1:]
+        return (out, out) if return_residual else out
 
     def forward(self, x, known=None, pad=None, zero_latent=None, input_noise=0.0):
         return super().forward(x, torch.zeros_like(x, dtype=torch.bool), pad)
@@ -649,6 +703,9 @@ def make_batch_fn(seqs: list[torch.Tensor], config: MotionConfig):
                 root[b] = torch.rand(1, generator=gen) < config.p_root_tilted
         known = frame_mask_to_features(frames, root=False)
         known[..., ROOT] = frames[..., None] & root[:, None, None]
+        if config.p_vel > 0:  # drawn only when used, so the batches of older configs stay the same
+            vel = torch.rand(B, generator=gen) < config.p_vel
+            known[..., VEL.start:YAW_VEL + 1] = frames[..., None] & vel[:, None, None]
         zero = torch.rand(B, generator=gen) < config.p_zero_latent
         # Trim to the longest crop: the padding past it would only cost attention time.
         n = int((~pad).sum(1).max())
@@ -658,7 +715,8 @@ def make_batch_fn(seqs: list[torch.Tensor], config: MotionConfig):
 
 
 def motion_loss(model: nn.Module, batch: dict, lambda_kl: float, key_weight: float = 1.0,
-                lambda_vel: float = 0.0, input_noise: float = 0.0) -> tuple[torch.Tensor, dict]:
+                lambda_vel: float = 0.0, input_noise: float = 0.0,
+                lambda_residual: float = 0.0) -> tuple[torch.Tensor, dict]:
     """Weighted MSE over the real frames (normalised units; key frames count ``key_weight`` times, so
     that the motion passes through its prompt) + ``lambda_vel`` * MSE of the frame-to-frame differences
     (a jittery motion can sit close to every frame and still move wrongly between them) + ``lambda_kl``
@@ -682,6 +740,10 @@ def motion_loss(model: nn.Module, batch: dict, lambda_kl: float, key_weight: flo
         vel = (((dp - dx) ** 2).mean(-1) * wv).sum() / wv.sum().clamp(min=1)
         loss = loss + lambda_vel * vel
         logs["vel"] = vel.detach()
+    if lambda_residual > 0:  # the body's residual to the base: worth paying only where it lowers the error
+        r = ((out["residual"][..., :ROOT.stop] ** 2).mean(-1) * real).sum() / real.sum()
+        loss = loss + lambda_residual * r
+        logs["residual"] = r.detach()
     return loss, logs
 
 
@@ -773,7 +835,7 @@ def train_motion(config: MotionConfig | None = None, quick: bool = False, out: s
     model.set_normalisation(torch.cat(seqs["train"]))
     hist = train.fit(model, make_batch_fn(seqs["train"], config),
                      lambda m, b: motion_loss(m, b, config.lambda_kl, config.key_weight, config.lambda_vel,
-                                              config.input_noise),
+                                              config.input_noise, config.lambda_residual),
                      steps=config.steps, lr=config.lr, batch_size=config.batch_size, grad_clip=1.0,
                      weight_decay=config.weight_decay,
                      ckpt_path=ckpt_path, config=config, progress=progress, seed=config.seed,

@@ -144,7 +144,11 @@ def test_completion_report_on_the_held_out_clips(tmp_path):
     mocap = rep["realism"]["mocap"]
     assert 8 < mocap["accel_mean_m_s2"] < 14 and 0.2 < mocap["foot_skating_m_s"] < 0.6
     for g in (5, 10, 20, 30):
-        assert set(rep["realism"][f"gap{g}"]) == {"model", "interpolation"}
+        assert set(rep["realism"][f"gap{g}"]) == {"model", "interpolation", "cubic"}
+    # Catmull-Rom through the same keys: measured 0.90/1.00/1.03/0.99 of linear at gaps 5/10/20/30
+    for g, r in rows.items():
+        assert 0.85 < r["cubic_m"] / r["interpolation_m"] < 1.1 and 0 <= r["model_key_m"] < 0.05
+    assert rows[5]["cubic_m"] < 0.95 * rows[5]["interpolation_m"]
     saved = json.loads((tmp_path / "c.json").read_text())
     assert saved["rows"] == rep["rows"] and saved["realism"]["mocap"] == mocap
     assert saved["command"].startswith("python -m oohmg_lite experiment completion")

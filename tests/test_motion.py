@@ -50,6 +50,43 @@ def test_interpolate_known():
     assert (out[~defined] == 0).all()
 
 
+def test_cubic_interpolation_through_the_keys():
+    """Catmull-Rom passes through the keys, is exact for a quadratic between interior keys (its central
+    tangents are the quadratic's slopes), and has no velocity kink at a key where linear has one."""
+    T = 21
+    t = torch.arange(T, dtype=torch.float32)
+    x = (0.01 * t ** 2)[None, :, None]
+    known = torch.zeros(1, T, 1, dtype=torch.bool)
+    known[0, ::5] = True
+    cub, defined = motion.interpolate_known(x, known, cubic=True)
+    lin, _ = motion.interpolate_known(x, known)
+    assert defined.all() and torch.allclose(cub[known], x[known])
+    assert torch.allclose(cub[0, 5:16, 0], x[0, 5:16, 0], atol=1e-5)     # interior segments
+    assert float((lin - x).abs().max()) > 0.05                          # linear is not
+    kink = lambda y: float((y[0, 11, 0] - y[0, 10, 0]) - (y[0, 10, 0] - y[0, 9, 0]))  # noqa: E731
+    assert abs(kink(cub) - 0.02) < 1e-4 and abs(kink(lin) - 0.02) > 0.05  # the quadratic's own 2nd difference
+
+
+def test_key_bump_and_the_gated_residual():
+    """The gate is 0 at every key, 1 halfway between keys, smooth; with ``residual_gate`` the generator's
+    body output at the keys is the key itself, whatever its (here untrained) weights."""
+    fm = torch.zeros(1, 30, dtype=torch.bool)
+    fm[0, [3, 13, 29]] = True
+    g = motion.key_bump(fm)[0]
+    assert (g[fm[0]] == 0).all() and float(g[8]) == 1.0 and ((g >= 0) & (g <= 1)).all()
+    assert abs(float(g[4]) - 0.104) < 1e-3 and float(g[0]) > 0.0   # smoothstep(1/5): flat at the key (linear: 0.2)
+    assert (motion.key_bump(torch.zeros(1, 5, dtype=torch.bool)) == 1).all()
+    torch.manual_seed(0)
+    clip = data.load_clip("walk")
+    f = motion.to_features(clip.pose, clip.trans, clip.fps)[:30]
+    for gate in (True, False):
+        m = motion.MaskedMotionModel(motion.replace(motion.MotionConfig.quick(), residual_gate=gate))
+        m.set_normalisation(f)
+        out = m.complete(f, fm[0])
+        err = float((out[fm[0]][:, motion.BODY] - f[fm[0]][:, motion.BODY]).abs().max())
+        assert (err < 1e-5) == gate, (gate, err)
+
+
 @pytest.mark.parametrize("name", ["walk", "cartwheel", "getup_facedown"])
 def test_feature_round_trip(name):
     c = data.load_clip(name)
