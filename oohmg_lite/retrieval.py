@@ -8,7 +8,7 @@ that similarity, notebook 01 checks what it knows. The measurements here:
 * ``heldout_retrieval``: text->pose and pose->text R@1 / R@5 on the poses and captions ``teacher_train``
   held out (its own split, rebuilt from the config), the poses rendered afresh by ``original_pipeline``.
 * ``paraphrase_accuracy``: top-1 retrieval from the pose bank for hand-written texts that no caption
-  template produces (``tests/data/paraphrases.jsonl``), each judged *geometrically*: the retrieved pose's
+  template produces (``assets/texts/paraphrases.jsonl``), each judged *geometrically*: the retrieved pose's
   joints must show the expected concept by the captioner's own rules (``captions.concepts``).
 * ``concept_accuracy``: the same check grouped per concept, for any texts (the paraphrases, or the
   captioner's sentences about fresh single-concept poses, ``caption_texts_by_concept``).
@@ -29,12 +29,13 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .assets import REPO_ROOT
+from .assets import asset_path, read_manifest
 from .errors import OohmgError
 from .skeleton import NUM_JOINTS
 from .train import recall_at
 
-PARAPHRASES = REPO_ROOT / "tests" / "data" / "paraphrases.jsonl"
+# The hand-written paraphrases: a shipped asset (hash-checked), which tests/data/paraphrases.jsonl links to.
+PARAPHRASES = "texts/paraphrases.jsonl"
 
 
 def _feats(x, what: str) -> torch.Tensor:
@@ -180,8 +181,9 @@ def concept_hits(teacher, bank, texts: list[str], expected: list[str]) -> list[d
 
 
 def load_paraphrases(path=PARAPHRASES) -> list[dict]:
-    """The hand-written paraphrases: a JSON-lines file of ``{"text": ..., "concept": ...}``."""
-    p = Path(path)
+    """The hand-written paraphrases: a JSON-lines file of ``{"text": ..., "concept": ...}``; ``path`` is the
+    shipped asset's name (``PARAPHRASES``, hash-checked) or any file of that form."""
+    p = asset_path(path) if str(path) in read_manifest()["files"] else Path(path)
     if not p.is_file():
         raise OohmgError(f"paraphrase file {p} does not exist")
     rows = []
