@@ -262,7 +262,7 @@ def train_prior(config: PriorConfig | None = None, quick: bool = False, out: str
                      steps=config.steps, lr=config.lr, batch_size=config.batch_size,
                      weight_decay=config.weight_decay, ckpt_path=ckpt_path, config=config,
                      progress=progress, seed=config.seed, desc="prior",
-                     log_every=max(1, min(50, config.steps // 20)))
+                     log_every=train.log_interval(config.steps, most=50))
     model.eval()
     model.history = hist
     if out is not None and train.is_main():
@@ -271,9 +271,9 @@ def train_prior(config: PriorConfig | None = None, quick: bool = False, out: str
         meta = {"steps": config.steps, "final_loss": hist["loss"][-1] if hist["loss"] else None,
                 "mocap_recon_m": err, "pools": {k: len(v) for k, v in pools.items()}}
         train.save_weights(model, out, config, **meta)
-        if register:
-            from .assets import assets_dir, register_asset
-            name = Path(out).resolve().relative_to(assets_dir().resolve()).as_posix()
+        name = train.asset_name(out, register)
+        if name is not None:
+            from .assets import register_asset
             register_asset(name, made_by=MADE_BY, licence=LICENCE, config=train.as_plain(config), **meta)
     return model
 

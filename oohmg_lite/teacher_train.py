@@ -304,7 +304,7 @@ def train_teacher(config: TeacherConfig | str = "lite", quick: bool = False, out
     register: record both in the assets manifest (default: when writing into ``assets/``).
     Returns a report: timings, losses, held-out retrieval, paths.
     """
-    from .train import fit, seed_everything
+    from .train import torch_threads
 
     if isinstance(config, str):
         if config not in ("lite", "paper"):
@@ -316,8 +316,14 @@ def train_teacher(config: TeacherConfig | str = "lite", quick: bool = False, out
     bank_out = (assets_dir() / BANK) if out == assets_dir() / CHECKPOINT else out.with_name("bank.npz")
     if register is None:
         register = out == assets_dir() / CHECKPOINT
-    cache_dir = Path(cache_dir)
-    torch.set_num_threads(cfg.threads)
+    with torch_threads(cfg.threads):
+        return _train_teacher(cfg, quick, out, bank_out, register, Path(cache_dir), progress)
+
+
+def _train_teacher(cfg: TeacherConfig, quick: bool, out: Path, bank_out: Path, register: bool, cache_dir: Path,
+                   progress: bool) -> dict:
+    from .train import fit, log_interval, seed_everything
+
     seed_everything(cfg.seed)
     report: dict = {"config": dataclasses.asdict(cfg), "quick": quick, "timings_s": {}}
     clock = time.time()
@@ -368,7 +374,8 @@ def train_teacher(config: TeacherConfig | str = "lite", quick: bool = False, out
 
     history = fit(model, batch_fn, loss_fn, steps=cfg.steps, lr=cfg.lr, batch_size=cfg.batch_size,
                   weight_decay=cfg.weight_decay, grad_clip=1.0, config=cfg, seed=cfg.seed,
-                  log_every=max(1, min(50, cfg.steps // 10)), progress=progress, desc="teacher: contrastive",
+                  log_every=log_interval(cfg.steps, rows=10, most=50), progress=progress,
+                  desc="teacher: contrastive",
                   ckpt_path=cache_dir / f"fit_{poses_key(poses, cfg.image_size)}_{_cfg_hash(cfg)}.pt",
                   ckpt_every=500)
     model.eval().requires_grad_(False)

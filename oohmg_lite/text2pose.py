@@ -320,14 +320,9 @@ def train_text2pose(config: Text2PoseConfig | str | None = None, mode: str | Non
     config = Text2PoseConfig.quick() if quick else (config or Text2PoseConfig.lite())
     over = {k: v for k, v in {"mode": mode, "loss": loss, "lambda_l2": lambda_l2}.items() if v is not None}
     config = dataclasses.replace(config, **over).check()
-    threads = torch.get_num_threads()
-    if config.threads > 0:
-        torch.set_num_threads(config.threads)
-    try:
+    with train.torch_threads(config.threads):
         return _train(config, out, tpa, prior, texts, bank, progress, register, evaluate, Path(cache_dir),
                       ckpt_path)
-    finally:
-        torch.set_num_threads(threads)
 
 
 def _train(config, out, tpa, prior, texts, bank, progress, register, evaluate, cache_dir, ckpt_path):
@@ -381,7 +376,7 @@ def _train(config, out, tpa, prior, texts, bank, progress, register, evaluate, c
     hist = train.fit(model, batch_fn, loss_fn, steps=config.steps, lr=config.lr, batch_size=config.batch_size,
                      weight_decay=config.weight_decay, grad_clip=1.0, ckpt_path=ckpt_path, config=config,
                      progress=progress, seed=config.seed, desc=f"text2pose ({config.mode}, {config.loss})",
-                     device=train.resolve_device(config.device), log_every=max(1, min(100, config.steps // 20)))
+                     device=train.resolve_device(config.device), log_every=train.log_interval(config.steps))
     model.eval().requires_grad_(False)
     model.cpu()
     tpa.cpu()
@@ -395,13 +390,11 @@ def _train(config, out, tpa, prior, texts, bank, progress, register, evaluate, c
     model.report, model.history = report, hist
 
     if out is not None and train.is_main():
-        from .assets import assets_dir
-        out = Path(out)
         train.save_weights(model, out, {**dataclasses.asdict(config), "dim": dim}, **report)
-        if register if register is not None else out.resolve().is_relative_to(assets_dir().resolve()):
+        name = train.asset_name(out, register)
+        if name is not None:
             from .assets import read_manifest, register_asset
             from .tpa import TPA_ASSET, _upstream_hashes
-            name = out.resolve().relative_to(assets_dir().resolve()).as_posix()
             made_by = MADE_BY + ("" if config.mode == "random" else f" --mode {config.mode}")
             up = _upstream_hashes(tpa.config.teacher)
             if getattr(tpa, "source", None) == TPA_ASSET:  # trained against the shipped TPA: record which

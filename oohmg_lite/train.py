@@ -23,6 +23,7 @@ not have to think about:
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -36,7 +37,7 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
-from .assets import atomic_save, load_checkpoint
+from .assets import assets_dir, atomic_save, load_checkpoint
 from .errors import OohmgError
 
 CKPT_FORMAT = "oohmg-lite-train-1"
@@ -392,6 +393,43 @@ def fit(model: nn.Module,
 
 
 # ----------------------------------------------------------------------------------------------------
+# Around the loop: what every stage's train_X does besides fit
+
+@contextlib.contextmanager
+def torch_threads(n: int):
+    """Run the block with ``n`` torch threads (0: as they are), then give the caller back its own count: a
+    stage's ``threads`` setting must not leak into the notebook or script that trained it."""
+    was = torch.get_num_threads()
+    if n > 0:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(was)
+
+
+def log_interval(steps: int, rows: int = 20, most: int = 100) -> int:
+    """``fit``'s ``log_every`` for a run of ``steps``: about ``rows`` history rows, at least one every
+    ``most`` steps (and never less than every step)."""
+    return max(1, min(most, steps // rows))
+
+
+def asset_name(out: str | os.PathLike, register: bool | None = None) -> str | None:
+    """The name under which ``out`` goes into the assets manifest, or None when it is not to be registered.
+
+    ``register`` None: when ``out`` lies inside ``assets/`` (that is how the shipped lite weights are
+    made: ``python -m oohmg_lite train STAGE`` writes there). True for a file outside is an ``OohmgError``.
+    """
+    root, path = assets_dir().resolve(), Path(out).resolve()
+    inside = path.is_relative_to(root)
+    if not (inside if register is None else register):
+        return None
+    if not inside:
+        raise OohmgError(f"cannot register {out} in the assets manifest: it is not inside {root}")
+    return path.relative_to(root).as_posix()
+
+
+# ----------------------------------------------------------------------------------------------------
 # Shipped weights
 
 def save_weights(model: nn.Module, path: str | os.PathLike, config: Any = None, **meta: Any) -> Path:
@@ -399,7 +437,7 @@ def save_weights(model: nn.Module, path: str | os.PathLike, config: Any = None, 
 
     ``config`` is a stage's config (dataclass or dict) so that the loader can rebuild the network; ``meta``
     holds anything else worth recording (training steps, final loss, data). Register the file with
-    ``oohmg_lite.assets.register_asset`` afterwards to ship it.
+    ``oohmg_lite.assets.register_asset`` afterwards to ship it (``asset_name`` gives its name).
     """
     state = {k: (v.detach().to("cpu", torch.float32) if v.is_floating_point() else v.detach().cpu())
              for k, v in _unwrap(model).state_dict().items()}
