@@ -406,7 +406,7 @@ def _stage_config(a, mod):
     cls = getattr(mod, STAGES[a.stage][2])
     config = getattr(cls, a.config)()
     if a.quick:  # the stage's own quick(): the teacher's derives from the preset, the VAE has its own
-        config = (config.quick() if a.stage == "teacher" else
+        config = (cls.quick(config) if a.stage == "teacher" else
                   cls.quick(vae=True) if a.stage == "motion-vae" else cls.quick())
     return _override(config, a.set) if a.set else config
 

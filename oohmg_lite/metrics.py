@@ -124,9 +124,10 @@ def in_distrib(poses, prior, space: str = "joints", reduction: str = "mean"):
 
 @dataclass
 class CycleConfig:
-    """The auxiliary regressor of the Cycle loss. ``paper()``: "The structure of the auxiliary regression
-    model is similar to the pose encoder of TPA. The hidden size is 512 and the number of ResBlock is 2,
-    and no dropout. The learning rate is 1e-3 and the number of iterations is 1e4."
+    """The auxiliary regressor of the Cycle loss. The field defaults are the ``paper()`` preset: "The
+    structure of the auxiliary regression model is similar to the pose encoder of TPA. The hidden size is
+    512 and the number of ResBlock is 2, and no dropout. The learning rate is 1e-3 and the number of
+    iterations is 1e4." ``lite()`` lists what it changes; ``quick()`` is for tests.
 
     The paper gives no batch size; 1024 is TPA's. AdamW without weight decay (= Adam) and CosineAnnealingLR,
     like every network of the paper (``train.fit``).
@@ -152,7 +153,7 @@ class CycleConfig:
     @classmethod
     def quick(cls) -> "CycleConfig":
         """A second or two: tests."""
-        return cls(hidden=64, steps=300, batch_size=128)
+        return dataclasses.replace(cls.lite(), hidden=64, steps=300, batch_size=128)
 
 
 @dataclass

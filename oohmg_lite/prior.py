@@ -51,7 +51,8 @@ LICENCE = "MIT (kit); trained on DeepMimic clips (zlib; CMU/SFU mocap) and the k
 
 @dataclass
 class PriorConfig:
-    """Sizes and training settings of the pose prior. ``paper()``: VPoser v2 (V02_05)."""
+    """Sizes and training settings of the pose prior. The field defaults are the ``paper()`` preset
+    (VPoser v2, V02_05); ``lite()`` lists what it changes; ``quick()`` is a smoke run."""
 
     hidden: int = 512
     latent_dim: int = 32

@@ -42,48 +42,54 @@ CACHE_DIR = REPO_ROOT / "cache" / "teacher"
 
 @dataclass
 class TeacherConfig:
-    """Everything that decides the mini teacher. ``lite()``: ~25 min on 2 CPU cores; ``paper()``: bigger
-    and longer (the paper itself uses CLIP ViT-B/32 and trains nothing here)."""
+    """Everything that decides the mini teacher. As every stage's config: the field defaults are the
+    ``paper()`` preset (bigger and longer; the paper itself uses CLIP ViT-B/32 and trains nothing here),
+    ``lite()`` (~25 min on 2 CPU cores, how the shipped teacher was made) lists what it changes, and
+    ``quick()`` is a smoke run."""
     # data: how many poses of each source
-    n_mocap: int = 6000            # mocap frames (with mirrors; the kit has 2038), subsampled evenly
-    n_perturbed: int = 5000        # mocap frames + Gaussian noise on the body joints' axis-angles
+    n_mocap: int = 20000           # mocap frames (with mirrors; the kit has 2038), subsampled evenly
+    n_perturbed: int = 20000       # mocap frames + Gaussian noise on the body joints' axis-angles
     perturb_sigma: float = 0.2     # radians
-    n_limits: int = 3000           # uniform within joint limits (pose_sampling.random_pose_within_limits)
-    n_per_concept: int = 120       # jittered poses per named concept (pose_sampling.concept_poses)
-    captions_per_pose: int = 2     # captions drawn per pose (one is sampled per step; MiniLM on
-                                   # ~25k unique captions takes ~10 min on a busy 2-core CPU)
-    train_views: int = 3           # views per pose in a training step (random subset of the 5): 40%
-                                   # less compute, and per-view features learn to agree; eval uses all 5
+    n_limits: int = 10000          # uniform within joint limits (pose_sampling.random_pose_within_limits)
+    n_per_concept: int = 600       # jittered poses per named concept (pose_sampling.concept_poses)
+    captions_per_pose: int = 10    # captions drawn per pose (one is sampled per step)
+    train_views: int = 5           # views per pose in a training step (a random subset of the 5)
     val_fraction: float = 0.05     # poses held out for validation
     # model (see teacher.MiniArch)
-    dim: int = 256
-    image_size: int = 64
-    width: int = 16
-    double: bool = False
-    text_hidden: int = 512
+    dim: int = 512
+    image_size: int = 128
+    width: int = 32
+    double: bool = True
+    text_hidden: int = 1024
     # optimisation (fit: AdamW + CosineAnnealingLR)
-    steps: int = 1200
-    batch_size: int = 128
-    lr: float = 2e-3
+    steps: int = 50000
+    batch_size: int = 512
+    lr: float = 1e-3
     weight_decay: float = 0.05
     seed: int = 0
-    threads: int = 2               # torch threads (the machine is shared)
-    bank_size: int = 6000          # training poses kept, with their features, in the pose bank
-
-    @classmethod
-    def lite(cls) -> "TeacherConfig":
-        return cls()
+    threads: int = 8               # torch threads while training (0: leave as is); restored afterwards
+    bank_size: int = 20000         # training poses kept, with their features, in the pose bank
 
     @classmethod
     def paper(cls) -> "TeacherConfig":
-        return cls(n_mocap=20000, n_perturbed=20000, n_limits=10000, n_per_concept=600,
-                   captions_per_pose=10, image_size=128, width=32, double=True, dim=512, text_hidden=1024,
-                   train_views=5, steps=50000, batch_size=512, lr=1e-3, threads=8, bank_size=20000)
+        return cls()
 
-    def quick(self) -> "TeacherConfig":
-        """A few hundred poses and a few dozen steps: a smoke run for tests (about a minute)."""
-        return dataclasses.replace(self, n_mocap=120, n_perturbed=40, n_limits=40, n_per_concept=3,
-                                   captions_per_pose=3, val_fraction=0.15, width=8, steps=40,
+    @classmethod
+    def lite(cls) -> "TeacherConfig":
+        """~25 min on 2 CPU cores; the shipped teacher. Two captions per pose: MiniLM on ~25k unique
+        captions takes ~10 min on a busy 2-core CPU. Three of the 5 views per training step: 40% less
+        compute, and per-view features learn to agree (evaluation uses all 5)."""
+        return cls(n_mocap=6000, n_perturbed=5000, n_limits=3000, n_per_concept=120, captions_per_pose=2,
+                   train_views=3, dim=256, image_size=64, width=16, double=False, text_hidden=512, steps=1200,
+                   batch_size=128, lr=2e-3, threads=2, bank_size=6000)
+
+    @classmethod
+    def quick(cls, base: "TeacherConfig | None" = None) -> "TeacherConfig":
+        """A few hundred poses and a few dozen steps: a smoke run for tests (about a minute). Unlike the
+        other stages' ``quick()``, it keeps the model sizes of ``base`` (default ``lite()``), so that
+        ``train teacher --config paper --quick`` smoke-tests the paper's architecture."""
+        return dataclasses.replace(base or cls.lite(), n_mocap=120, n_perturbed=40, n_limits=40,
+                                   n_per_concept=3, captions_per_pose=3, val_fraction=0.15, width=8, steps=40,
                                    batch_size=64, bank_size=200)
 
     def arch(self) -> MiniArch:
@@ -298,7 +304,7 @@ def train_teacher(config: TeacherConfig | str = "lite", quick: bool = False, out
                   progress: bool = True) -> dict:
     """Build poses, render (cached), caption, train contrastively, evaluate, save weights and the bank.
 
-    config: a ``TeacherConfig`` or ``"lite"`` / ``"paper"``; quick: the ``quick()`` smoke variant;
+    config: a ``TeacherConfig`` or ``"lite"`` / ``"paper"``; quick: ``TeacherConfig.quick(config)``;
     out: the weights file (default ``assets/teacher/mini.pt``, or ``runs/teacher_quick/mini.pt`` when
     quick); the bank goes to ``bank.npz`` beside it (``assets/bank/bank.npz`` for the shipped one).
     register: record both in the assets manifest (default: when writing into ``assets/``).
@@ -310,7 +316,7 @@ def train_teacher(config: TeacherConfig | str = "lite", quick: bool = False, out
         if config not in ("lite", "paper"):
             raise OohmgError(f"unknown teacher config {config!r}: use 'lite' or 'paper'")
         config = getattr(TeacherConfig, config)()
-    cfg = config.quick() if quick else config
+    cfg = TeacherConfig.quick(config) if quick else config
     default_out = (REPO_ROOT / "runs" / "teacher_quick" / "mini.pt") if quick else (assets_dir() / CHECKPOINT)
     out = Path(out) if out is not None else default_out
     bank_out = (assets_dir() / BANK) if out == assets_dir() / CHECKPOINT else out.with_name("bank.npz")

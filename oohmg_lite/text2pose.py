@@ -87,7 +87,8 @@ CONCEPT_PROMPTS = {
 
 @dataclass
 class Text2PoseConfig:
-    """Generator sizes, loss and optimisation. ``paper()``: the supplementary's settings."""
+    """Generator sizes, loss and optimisation. The field defaults are the ``paper()`` preset (the
+    supplementary's settings); ``lite()`` lists what it changes; ``quick()`` is a smoke run."""
     # network (nets.ResNetMLP: text feature D -> latent)
     hidden: int = 1024
     blocks: int = 6
