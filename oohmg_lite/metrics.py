@@ -542,7 +542,3 @@ def kp_table(methods: dict[str, Callable[[torch.Tensor, int], object]], T: int =
         table[name] = row
     return table
 
-
-def as_row(result) -> dict:
-    """A dataclass result (``TeacherScore``, ``CycleResult``) -> a plain dict of its numbers."""
-    return {k: v for k, v in dataclasses.asdict(result).items() if not isinstance(v, torch.Tensor)}

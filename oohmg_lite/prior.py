@@ -206,25 +206,17 @@ def training_poses(seed: int = 0, n_concept: int = 200) -> dict[str, torch.Tenso
     ``mocap``: every frame of the shipped clips and their mirrors (``data.pose_bank``), the kit's stand-in
     for AMASS. ``concept`` / ``random``: the captioner's concept poses and random poses within the joint
     limits, so that the prior also covers poses the text stage asks for (arms up, squat, kick) that 15
-    clips may not hold. A pool whose module is missing is left out.
+    clips may not hold.
     """
-    from . import data
-    pools = {"mocap": axis_angle_to_matrix(data.pose_bank()[:, 1:22])}
-    try:
-        from . import pose_sampling
-    except ImportError:
-        return pools
-    if not (hasattr(pose_sampling, "concept_poses") and hasattr(pose_sampling, "random_pose_within_limits")):
-        return pools
     import numpy as np
+
+    from . import data, pose_sampling
+
     rng = np.random.default_rng(seed)
-    cp = pose_sampling.concept_poses(n_concept, rng)
-    cp = cp[0] if isinstance(cp, tuple) else cp
-    cp = torch.as_tensor(np.asarray(cp), dtype=torch.float32)
-    pools["concept"] = axis_angle_to_matrix(cp.reshape(-1, 24, 3)[:, 1:22])
-    rp = torch.as_tensor(np.asarray(pose_sampling.random_pose_within_limits(rng, 20000)), dtype=torch.float32)
-    pools["random"] = axis_angle_to_matrix(rp.reshape(-1, 24, 3)[:, 1:22])
-    return pools
+    concept, _ = pose_sampling.concept_poses(n_concept, rng)
+    limits = pose_sampling.random_pose_within_limits(rng, 20000)
+    return {name: axis_angle_to_matrix(torch.as_tensor(p, dtype=torch.float32).reshape(-1, 24, 3)[:, 1:22])
+            for name, p in (("mocap", data.pose_bank()), ("concept", concept), ("random", limits))}
 
 
 def make_batch_fn(pools: dict[str, torch.Tensor], config: PriorConfig):
