@@ -19,7 +19,11 @@ not have to think about:
 - **Checkpoints.** Saved atomically by rank 0, resumed automatically, refused with an ``OohmgError`` when
   corrupt or made with other settings.
 
-``save_weights`` / ``load_weights`` ship the final weights: ``state_dict`` (float32) + config + metadata.
+Around the loop, what every stage's ``train_X`` would otherwise write again: ``resolve_device``,
+``holdout_split`` and ``recall_at`` (the held-out split and the Recall@K a stage reports on it),
+``torch_threads``, ``log_interval``, and ``asset_name`` (whether and under which name a file goes into the
+assets manifest). ``save_weights`` / ``load_weights`` ship the final weights: ``state_dict`` (float32) +
+config + metadata.
 """
 from __future__ import annotations
 

@@ -61,6 +61,19 @@ def test_teacher_score_matched_beats_mismatched_and_uses_the_pipeline():
         M.teacher_score(texts[:3], poses, teacher)
 
 
+def test_pipeline_features_is_retrievals_in_chunks_with_unit_rows():
+    from oohmg_lite import retrieval
+    assert M.pipeline_features is retrieval.pipeline_features          # one function, re-exported here
+    teacher = FakeTeacher()
+    poses = _random_poses(70, 2)
+    whole = teacher.original_pipeline(poses)
+    f = M.pipeline_features(poses, teacher, batch_size=32)             # 32 + 32 + 6
+    assert torch.allclose(f, F.normalize(whole, dim=-1), atol=1e-6)
+    assert torch.allclose(f.norm(dim=-1), torch.ones(70), atol=1e-6)
+    with pytest.raises(OohmgError, match=r"\(N, 24, 3\)"):
+        M.pipeline_features(torch.zeros(0, 24, 3), teacher)
+
+
 # ------------------------------------------------------------------------------------- In-distrib.
 def test_in_distrib_is_the_priors_reconstruction_error():
     from oohmg_lite.prior import PosePrior, PriorConfig

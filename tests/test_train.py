@@ -283,3 +283,29 @@ def test_recall_at_counts_and_breaks_ties_at_random_in_expectation():
     assert train.recall_at(-sim, (1, 3, 4)) == {"R@1": 0.0, "R@3": 0.0, "R@4": 1.0}     # own answer last
     # every candidate equal: chance level k / N, neither 0 nor 1
     assert train.recall_at(torch.ones(4, 4), (1, 2), name="top") == {"top1": 0.25, "top2": 0.5}
+
+
+def test_torch_threads_restores_the_callers_count():
+    was = torch.get_num_threads()
+    with train.torch_threads(1):
+        assert torch.get_num_threads() == 1
+    assert torch.get_num_threads() == was
+    with pytest.raises(RuntimeError), train.torch_threads(1):
+        raise RuntimeError("a failed stage")
+    assert torch.get_num_threads() == was
+    with train.torch_threads(0):                       # 0: leave as is
+        assert torch.get_num_threads() == was
+
+
+def test_log_interval():
+    assert train.log_interval(12000) == 100 and train.log_interval(150) == 7 and train.log_interval(3) == 1
+    assert train.log_interval(1200, rows=10, most=50) == 50 and train.log_interval(40, rows=10, most=50) == 4
+
+
+def test_asset_name(tmp_path, monkeypatch):
+    monkeypatch.setenv("OOHMG_ASSETS", str(tmp_path / "assets"))
+    inside, outside = tmp_path / "assets" / "tpa" / "x.pt", tmp_path / "runs" / "x.pt"
+    assert train.asset_name(inside) == "tpa/x.pt" and train.asset_name(outside) is None   # default: inside assets/
+    assert train.asset_name(inside, register=False) is None
+    with pytest.raises(OohmgError, match="not inside"):
+        train.asset_name(outside, register=True)
