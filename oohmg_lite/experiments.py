@@ -41,7 +41,7 @@ import torch
 from .assets import REPO_ROOT, atomic_write
 from .errors import OohmgError
 
-EXPERIMENTS = ("lambda", "text-vs-random", "score-vs-tpa", "methods", "completion")
+EXPERIMENTS = ("lambda", "text-vs-random", "score-vs-tpa", "methods", "completion", "paraphrases")
 PARAPHRASES = REPO_ROOT / "tests" / "data" / "paraphrases.jsonl"
 
 # The supplementary's numbers (BABEL texts, real CLIP ViT; AMASS poses), for side-by-side tables.
@@ -502,6 +502,22 @@ def completion_report(model=None, gaps=(5, 10, 20, 30)) -> dict:
                       "keys); latent 0"}
 
 
+def clip_root_speeds(still_m_s: float = 0.2) -> list[dict]:
+    """What the motion data says about root motion (issue 10, section 2): per shipped clip, its length (s),
+    the mean horizontal root speed (m/s), the fraction of frames slower than ``still_m_s`` and the net
+    distance travelled (m). A model can learn "a held pose stays put" only from clips that hold still."""
+    from . import data
+    from .motion import VEL, to_features
+    rows = []
+    for name in data.list_clips():
+        c = data.resample(data.load_clip(name), 20.0)
+        speed = to_features(c.pose, c.trans, 20.0)[:, VEL].norm(dim=-1)
+        rows.append({"clip": name, "seconds": len(speed) / 20.0, "mean_speed_m_s": float(speed.mean()),
+                     "still_fraction": float((speed < still_m_s).float().mean()),
+                     "net_travel_m": float((c.trans[-1, [0, 2]] - c.trans[0, [0, 2]]).norm())})
+    return rows
+
+
 def markdown_table(rows: list[dict], columns: list[str] | None = None, digits: int = 4) -> str:
     """Rows of plain dicts -> a GitHub markdown table (columns: the union of the rows' keys, in order)."""
     if not rows:
@@ -540,6 +556,11 @@ def run_experiment(name: str, config="lite", out: str | Path | None = None, prog
         extra["completion"] = {"realism": rep["realism"], "clips": rep["clips"], "metric": rep["metric"]}
         return rep["rows"]
     fns["completion"] = completion
+
+    def paraphrases():  # the held-out suite (heldout.py): the shipped models on a user's words
+        from .heldout import paraphrase_report
+        return paraphrase_report()["rows"]
+    fns["paraphrases"] = paraphrases
     clock = time.time()
     rows, seconds = {}, {}
     for n in names:

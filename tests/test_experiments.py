@@ -152,3 +152,12 @@ def test_completion_report_on_the_held_out_clips(tmp_path):
     saved = json.loads((tmp_path / "c.json").read_text())
     assert saved["rows"] == rep["rows"] and saved["realism"]["mocap"] == mocap
     assert saved["command"].startswith("python -m oohmg_lite experiment completion")
+
+
+def test_clip_root_speeds_say_the_data_never_holds_still():
+    """Measured: no shipped clip is still (root slower than 0.2 m/s) for more than 53 % of its frames
+    (getup_facedown), walk and run never; every clip's mean root speed is 0.22-3.5 m/s."""
+    rows = {r["clip"]: r for r in ex.clip_root_speeds()}
+    assert len(rows) == 15 and {"walk", "run", "getup_facedown"} <= set(rows)
+    assert all(r["still_fraction"] < 0.6 and r["mean_speed_m_s"] > 0.2 for r in rows.values())
+    assert rows["walk"]["still_fraction"] == 0.0 and rows["run"]["mean_speed_m_s"] > 3.0
