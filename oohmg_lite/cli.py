@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 from .errors import OohmgError
+from .methods import POSE_METHODS, pose_generator
 
 
 class _Parser(argparse.ArgumentParser):
@@ -186,30 +187,6 @@ def cmd_retrieve(a) -> None:
             rec = _pose_record(bank.poses[i])
             _emit({"text": t, "score": round(float(row[i]), 4), "joint_names": rec["joint_names"],
                    "joints": rec["joints"]})
-
-
-POSE_METHODS = ("wordless", "text", "matching", "optimize", "vposer-optimize")
-
-
-def pose_generator(method: str, objective: str = "tpa"):
-    """The object whose ``generate(texts) -> (N, 24, 3)`` implements ``method`` (the CLI's --method);
-    ``objective`` (--objective) is the optimisers' ("tpa", or "pipeline": through the torch renderer)."""
-    if objective != "tpa" and method not in ("optimize", "vposer-optimize"):
-        raise OohmgError(f"pose: --objective applies to --method optimize and vposer-optimize, not {method}")
-    if method == "wordless":
-        from .text2pose import load_text2pose
-        return load_text2pose()
-    if method == "text":
-        from .text2pose import load_text2pose
-        return load_text2pose("text2pose/t2p_text_lite.pt")  # made by: train t2p --mode text
-    from . import baselines
-    if method == "matching":
-        return baselines.Matching()
-    from .prior import load_prior
-    from .tpa import load_tpa
-    if method == "optimize":
-        return baselines.Optimize(load_tpa(), objective=objective)
-    return baselines.VPoserOptimize(load_tpa(), load_prior(), objective=objective)
 
 
 def cmd_pose(a) -> None:
@@ -595,9 +572,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("experiment", help="the paper's tables from scratch (Table 1, Table 2's question, Text vs Random, "
                                           "methods); one JSON row per line")
-    s.add_argument("name", choices=["lambda", "text-vs-random", "score-vs-tpa", "methods", "completion", "all"],
+    s.add_argument("name", choices=["lambda", "text-vs-random", "score-vs-tpa", "methods", "completion", "paraphrases",
+                                    "all"],
                    help="completion: the motion model against interpolation on the whole held-out clips, per key "
-                        "gap, with realism statistics next to the mocap's (seconds; --config does not apply)")
+                        "gap, with realism statistics next to the mocap's; paraphrases: every pose method on the "
+                        "160 held-out paraphrases, judged geometrically, with 95%% intervals and chance (a few "
+                        "minutes; --config does not apply to either)")
     s.add_argument("--config", choices=["quick", "notebook", "lite", "paper"], default="lite")
     s.add_argument("--json", metavar="OUT", help="also write the whole report as JSON")
     s.set_defaults(fn=cmd_experiment)

@@ -73,6 +73,7 @@ class Models:
     @classmethod
     def load(cls, optimize_steps: int = OPTIMIZE_STEPS) -> "Models":
         from .baselines import Matching, VPoserOptimize
+        from .methods import TEXT_MODE_WEIGHTS
         from .motion import load_motion_model
         from .prior import load_prior
         from .teacher import load_bank, load_teacher
@@ -82,7 +83,7 @@ class Models:
         teacher, tpa, prior = load_teacher("mini"), load_tpa(), load_prior()
         wordless = load_text2pose()
         methods = {"wordless": wordless.generate,
-                   "text": load_text2pose("text2pose/t2p_text_lite.pt").generate,
+                   "text": load_text2pose(TEXT_MODE_WEIGHTS).generate,
                    "matching": Matching(teacher, load_bank()).generate,
                    "vposer-optimize": VPoserOptimize(tpa, prior, steps=optimize_steps).generate}
         return cls(teacher, methods, load_motion_model(), wordless)

@@ -1,0 +1,104 @@
+"""The held-out paraphrase suite: how the kit does on a user's words.
+
+Free-form texts for the 26 concepts of ``shared/concepts.md``, written without the captioner in view
+(``assets/texts/paraphrases.jsonl``, 56 texts, and ``assets/texts/paraphrases_heldout.jsonl``, 104 more
+written later and never used to choose anything). Every method's pose for a text is judged
+*geometrically* (``retrieval.shown_concepts``: does the pose show the concept?), never by the teacher that
+trained it; beside each count stand its 95 % Wilson interval and chance (a random pose of the prior).
+Also reported: the teacher's score of the output through the original (pyrender) pipeline, how far TPA's
+feature of the output agrees with that pipeline (where TPA is fooled, the generator's poses score high by
+TPA and low by the pipeline), and left/right swaps (the mirror concept shown instead of the asked one).
+
+``python -m oohmg_lite experiment paraphrases --json FILE`` runs it.
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+
+from .errors import OohmgError
+
+FILES = ("texts/paraphrases.jsonl", "texts/paraphrases_heldout.jsonl")
+METHODS = ("matching", "wordless", "text", "vposer-optimize")
+_SWAP = {"left": "right", "right": "left"}
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The 95 % Wilson score interval of the proportion ``k / n`` (sound for small ``n`` and ``k`` near 0 or n)."""
+    if n < 1 or not 0 <= k <= n:
+        raise OohmgError(f"wilson needs 0 <= k <= n and n >= 1, got k={k}, n={n}")
+    p, d = k / n, 1 + z * z / n
+    centre, half = (p + z * z / (2 * n)) / d, z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def mirror_concept(concept: str) -> str:
+    """``"left arm up"`` -> ``"right arm up"``; a concept without a side is its own mirror."""
+    return " ".join(_SWAP.get(w, w) for w in concept.split())
+
+
+def judge(poses: torch.Tensor, expected: list[str]) -> dict:
+    """Geometric verdicts on ``(N, 24, 3)`` poses: hits, left/right swaps, per-concept hits."""
+    from .retrieval import shown_concepts
+    shown = shown_concepts(poses)
+    hit = [c in s for c, s in zip(expected, shown)]
+    swap = [mirror_concept(c) != c and mirror_concept(c) in s and c not in s for c, s in zip(expected, shown)]
+    per = {}
+    for c, h in zip(expected, hit):
+        per.setdefault(c, [0, 0])
+        per[c][0] += int(h)
+        per[c][1] += 1
+    k, n = sum(hit), len(hit)
+    lo, hi = wilson(k, n)
+    return {"hits": k, "n": n, "accuracy": round(k / n, 4), "ci95": [round(lo, 3), round(hi, 3)],
+            "lr_swaps": int(sum(swap)), "concepts_never_hit": sorted(c for c, (h, _) in per.items() if h == 0)}
+
+
+def load_suite(files=FILES) -> tuple[list[str], list[str]]:
+    """(texts, expected concepts) of the paraphrase files, in order."""
+    from .retrieval import load_paraphrases
+    rows = [r for f in files for r in load_paraphrases(f)]
+    return [r["text"] for r in rows], [r["concept"] for r in rows]
+
+
+def paraphrase_report(methods=METHODS, files=FILES, seed: int = 0, progress=None) -> dict:
+    """Every method of ``methods`` (names of ``methods.POSE_METHODS``) on the suite, plus chance.
+
+    Returns ``{"n": N, "files": [...], "rows": [{"method", "hits", "n", "accuracy", "ci95", "lr_swaps",
+    "concepts_never_hit", "pipeline_score", "tpa_pipeline_cos"}, ...]}``; chance is the row
+    ``"random prior pose"`` (a pose decoded from z ~ N(0, I) per text, ``seed``)."""
+    from .methods import POSE_METHODS, pose_generator
+    from .prior import load_prior
+    from .skeleton import full_pose
+    from .teacher import load_teacher
+    from .tpa import load_tpa
+    bad = [m for m in methods if m not in POSE_METHODS]
+    if bad or not methods:
+        raise OohmgError(f"unknown methods {bad or '(none)'}: use names from {', '.join(POSE_METHODS)}")
+    texts, expected = load_suite(files)
+    teacher, tpa, prior = load_teacher("mini"), load_tpa(), load_prior()
+    with torch.no_grad():
+        text_feats = F.normalize(teacher.encode_text(texts).float(), dim=-1)
+    rows = []
+
+    @torch.no_grad()
+    def row(name, poses):
+        pipe = F.normalize(teacher.original_pipeline(poses).float(), dim=-1)
+        by_tpa = F.normalize(tpa.encode_pose(poses).float(), dim=-1)
+        r = {"method": name, **judge(poses, expected),
+             "pipeline_score": round(float((pipe * text_feats).sum(-1).mean()), 4),
+             "tpa_score": round(float((by_tpa * text_feats).sum(-1).mean()), 4),
+             "tpa_pipeline_cos": round(float((by_tpa * pipe).sum(-1).mean()), 4)}
+        rows.append(r)
+        if progress:
+            progress(r)
+
+    for m in methods:
+        torch.manual_seed(seed)
+        row(m, pose_generator(m).generate(texts))   # the optimisers need gradients: no no_grad here
+    z = torch.randn(len(texts), prior.config.latent_dim, generator=torch.Generator().manual_seed(seed))
+    with torch.no_grad():
+        row("random prior pose", full_pose(prior.decode_axis_angle(z).float()))
+    return {"n": len(texts), "files": list(files), "rows": rows}

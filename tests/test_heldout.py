@@ -1,0 +1,76 @@
+"""The held-out paraphrase suite (oohmg_lite/heldout.py) and the method registry (oohmg_lite/methods.py)."""
+import json
+
+import pytest
+import torch
+
+from oohmg_lite import heldout as H
+from oohmg_lite.assets import asset_path
+from oohmg_lite.errors import OohmgError
+from oohmg_lite.methods import POSE_METHODS, pose_generator
+from oohmg_lite.posecodes import CONCEPTS
+from oohmg_lite.pose_sampling import example_pose
+
+
+def test_wilson_known_values():
+    lo, hi = H.wilson(5, 10)
+    assert lo == pytest.approx(0.2366, abs=1e-4) and hi == pytest.approx(0.7634, abs=1e-4)
+    lo, hi = H.wilson(0, 10)
+    assert lo == 0.0 and hi == pytest.approx(0.2775, abs=1e-4)
+    lo, hi = H.wilson(33, 56)   # notebook 01's count: "between about half and seven in ten"
+    assert lo == pytest.approx(0.459, abs=1e-3) and hi == pytest.approx(0.708, abs=1e-3)
+    for k, n in [(3, 2), (-1, 5), (0, 0)]:
+        with pytest.raises(OohmgError, match="wilson"):
+            H.wilson(k, n)
+
+
+def test_mirror_concept():
+    assert H.mirror_concept("left arm up") == "right arm up"
+    assert H.mirror_concept("stand on right leg") == "stand on left leg"
+    assert H.mirror_concept("squat") == "squat"
+
+
+def test_judge_on_known_poses():
+    poses = torch.stack([example_pose(c) for c in CONCEPTS])
+    v = H.judge(poses, list(CONCEPTS))
+    assert v["hits"] == v["n"] == len(CONCEPTS) and v["lr_swaps"] == 0 and v["concepts_never_hit"] == []
+    # the left arm raised, asked for the right: a miss and a left/right swap
+    v = H.judge(example_pose("left arm up")[None], ["right arm up"])
+    assert (v["hits"], v["lr_swaps"], v["concepts_never_hit"]) == (0, 1, ["right arm up"])
+    assert v["ci95"][0] == 0.0 and v["ci95"][1] > 0.7
+
+
+def test_the_suite_covers_every_concept_and_is_not_the_captioners():
+    texts, expected = H.load_suite()
+    assert len(texts) == 160 and len(set(texts)) == 160
+    assert set(expected) == set(CONCEPTS)
+    held = [json.loads(line) for line in asset_path(H.FILES[1]).read_text().splitlines() if line.strip()]
+    assert len(held) == 104 and all(sum(r["concept"] == c for r in held) == 4 for c in CONCEPTS)
+    from oohmg_lite.captions import captions
+    from oohmg_lite.skeleton import forward_kinematics
+    poses = torch.stack([example_pose(c) for c in CONCEPTS]).repeat(20, 1, 1)
+    written = {c.lower().strip(". ") for c in captions(forward_kinematics(poses), seed=0)}
+    assert not written & {t.lower().strip(". ") for t in texts}
+
+
+def test_methods_by_name():
+    assert set(POSE_METHODS) >= {"wordless", "text", "matching", "vposer-optimize"}
+    with pytest.raises(OohmgError, match="unknown pose method"):
+        pose_generator("clip-magic")
+    with pytest.raises(OohmgError, match="--objective"):
+        pose_generator("matching", objective="pipeline")
+    with pytest.raises(OohmgError, match="unknown methods"):
+        H.paraphrase_report(methods=("nope",))
+
+
+def test_matching_on_the_suite_beats_chance():
+    """Measured on the shipped models (experiment paraphrases): Matching 95 / 160 = 0.594 [0.516, 0.667],
+    a random prior pose 4 / 160 = 0.025 [0.010, 0.063]."""
+    rep = H.paraphrase_report(methods=("matching",))
+    rows = {r["method"]: r for r in rep["rows"]}
+    m, chance = rows["matching"], rows["random prior pose"]
+    assert rep["n"] == m["n"] == chance["n"] == 160
+    assert m["accuracy"] >= 0.5 and chance["accuracy"] <= 0.08
+    assert m["ci95"][0] > chance["ci95"][1]                      # apart beyond their uncertainty
+    assert m["ci95"][0] <= m["accuracy"] <= m["ci95"][1]
+    assert 0.65 <= m["pipeline_score"] <= 0.85 and m["pipeline_score"] > chance["pipeline_score"] + 0.2
