@@ -102,3 +102,15 @@ def paraphrase_report(methods=METHODS, files=FILES, seed: int = 0, progress=None
     with torch.no_grad():
         row("random prior pose", full_pose(prior.decode_axis_angle(z).float()))
     return {"n": len(texts), "files": list(files), "rows": rows}
+
+
+def readme_table(report: dict) -> list[str]:
+    """The README's table of ``paraphrase_report`` (``tests/test_heldout.py`` checks the README holds it)."""
+    lines = ["| method | shows the concept | 95 % interval | left/right swaps | pipeline score | TPA's score "
+             "| TPA vs pipeline cosine |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for r in report["rows"]:
+        lo, hi = r["ci95"]
+        lines.append(f"| {r['method']} | {r['hits']} / {r['n']} = {r['accuracy']:.2f} | {lo:.2f}-{hi:.2f} "
+                     f"| {r['lr_swaps']} | {r['pipeline_score']:.3f} | {r['tpa_score']:.3f} "
+                     f"| {r['tpa_pipeline_cos']:.3f} |")
+    return lines

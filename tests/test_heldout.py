@@ -65,7 +65,7 @@ def test_methods_by_name():
 
 def test_matching_on_the_suite_beats_chance():
     """Measured on the shipped models (experiment paraphrases): Matching 95 / 160 = 0.594 [0.516, 0.667],
-    a random prior pose 4 / 160 = 0.025 [0.010, 0.063]."""
+    a random prior pose 3 / 160 = 0.019 [0.006, 0.054]."""
     rep = H.paraphrase_report(methods=("matching",))
     rows = {r["method"]: r for r in rep["rows"]}
     m, chance = rows["matching"], rows["random prior pose"]
@@ -74,3 +74,12 @@ def test_matching_on_the_suite_beats_chance():
     assert m["ci95"][0] > chance["ci95"][1]                      # apart beyond their uncertainty
     assert m["ci95"][0] <= m["accuracy"] <= m["ci95"][1]
     assert 0.65 <= m["pipeline_score"] <= 0.85 and m["pipeline_score"] > chance["pipeline_score"] + 0.2
+
+
+def test_readme_table_is_the_shipped_results_file():
+    from pathlib import Path
+    rep = json.loads(asset_path("results/paraphrases_lite.json").read_text())
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    for line in H.readme_table(rep):
+        assert line in readme, f"README lacks: {line}"
+    assert len(rep["rows"]) == 5 and rep["rows"][-1]["method"] == "random prior pose"
