@@ -62,6 +62,10 @@ say which way is up (straight legs and raised arms are a cartwheel too): with 0.
 prompts still sank to a blend with the floor clips' height. The price: a lying pose given without its
 root is stood up; give its root (a ``(24, 3)`` key, ``prompts.Key.use_root``) to lie it down.
 (7) A fair held-out set: three whole clips (``val_clips``) and their mirrors, never seen in training.
+(8) Options measured against interpolation on that set (issue 10; none is in ``lite()`` because none
+beats it at every gap, notebook 04 section 6): ``cubic_base`` (a Catmull-Rom base), ``residual_gate``
+(the residual times ``key_bump``: exact keys, a smooth departure), ``lambda_residual`` (a penalty on the
+residual, so it moves off the base only where that pays), ``p_vel`` (root velocities as a key channel).
 """
 from __future__ import annotations
 
