@@ -29,15 +29,7 @@ TYPED = "a deep squat"
 
 @pytest.fixture(scope="module")
 def page(tmp_path_factory):
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError:
-        pytest.skip("the browser test needs Playwright: .venv/bin/pip install playwright")
-    if not (lab.VENV_BIN / "jupyter").exists():
-        pytest.skip(f"no jupyter in {lab.VENV_BIN}")
-    reason = lab.ensure_chromium()
-    if reason:
-        pytest.skip(f"no /usr/bin/chromium: {reason}")
+    sync_playwright = lab.sync_playwright_or_skip()
     tmp = tmp_path_factory.mktemp("browser_playground")
     shots = tmp / "shots"
     shots.mkdir()

@@ -50,6 +50,23 @@ def ensure_chromium() -> str | None:
     return None
 
 
+def sync_playwright_or_skip():
+    """Playwright's ``sync_playwright``, or a pytest skip saying what is missing (Playwright, jupyter in the
+    venv, Debian's chromium)."""
+    import pytest
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        pytest.skip("the browser test needs Playwright: .venv/bin/pip install playwright "
+                    "(its driver is bundled; no `playwright install`: it drives Debian's chromium)")
+    if not (VENV_BIN / "jupyter").exists():
+        pytest.skip(f"no jupyter in {VENV_BIN}")
+    reason = ensure_chromium()
+    if reason:
+        pytest.skip(f"no /usr/bin/chromium: {reason}")
+    return sync_playwright
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
