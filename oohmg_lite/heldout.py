@@ -41,19 +41,15 @@ def mirror_concept(concept: str) -> str:
 
 def judge(poses: torch.Tensor, expected: list[str]) -> dict:
     """Geometric verdicts on ``(N, 24, 3)`` poses: hits, left/right swaps, per-concept hits."""
-    from .retrieval import shown_concepts
+    from .retrieval import per_concept, shown_concepts
     shown = shown_concepts(poses)
     hit = [c in s for c, s in zip(expected, shown)]
     swap = [mirror_concept(c) != c and mirror_concept(c) in s and c not in s for c, s in zip(expected, shown)]
-    per = {}
-    for c, h in zip(expected, hit):
-        per.setdefault(c, [0, 0])
-        per[c][0] += int(h)
-        per[c][1] += 1
+    per = per_concept([{"concept": c, "hit": h} for c, h in zip(expected, hit)])
     k, n = sum(hit), len(hit)
     lo, hi = wilson(k, n)
     return {"hits": k, "n": n, "accuracy": round(k / n, 4), "ci95": [round(lo, 3), round(hi, 3)],
-            "lr_swaps": int(sum(swap)), "concepts_never_hit": sorted(c for c, (h, _) in per.items() if h == 0)}
+            "lr_swaps": int(sum(swap)), "concepts_never_hit": sorted(c for c, d in per.items() if d["hits"] == 0)}
 
 
 def load_suite(files=FILES) -> tuple[list[str], list[str]]:
