@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 from .errors import OohmgError
-from .methods import POSE_METHODS, pose_generator
+from .eval.methods import POSE_METHODS, pose_generator
 
 
 class _Parser(argparse.ArgumentParser):
@@ -103,7 +103,8 @@ def _clip_frame(name: str, frame: int):
 
 
 def cmd_render(a) -> None:
-    from . import render, viz
+    from . import render
+    from .classroom import viz
     from .assets import StagedFiles
     out = _check_writable(a.out, ".png")
     clip, f = _clip_frame(a.clip, a.frame)
@@ -114,7 +115,8 @@ def cmd_render(a) -> None:
 
 
 def cmd_demo(a) -> None:
-    from . import render, viz
+    from . import render
+    from .classroom import viz
     from . import data
     from .assets import StagedFiles
     png, gif = _check_writable(a.png, ".png"), _check_writable(a.gif, ".gif")
@@ -281,7 +283,7 @@ def cmd_motion(a) -> None:
                                                  initial_pose=not a.no_initial_pose, seed=a.seed)
         pairs = [(m.pose, m.trans) for m in motions]
     else:
-        from . import baselines
+        from .eval import baselines
         gen = baselines.Interpolation() if a.method == "interpolation" else baselines.MatchingNearestWindow()
         pairs = gen.generate_motions([j["text"] for j in jobs], T=model_frames)
     from .assets import StagedFiles
@@ -466,7 +468,7 @@ def cmd_train(a) -> None:
 
 
 def cmd_experiment(a) -> None:
-    from .experiments import run_experiment
+    from .eval.experiments import run_experiment
     out = _check_writable(a.json) if a.json else None
     rep = run_experiment(a.name, config=a.config, out=out)
     rows = rep["rows"] if a.name != "all" else [r for v in rep["rows"].values() for r in v]
@@ -477,7 +479,7 @@ def cmd_experiment(a) -> None:
 
 
 def cmd_bench(a) -> None:
-    from . import bench
+    from .eval import bench
     if a.poses < 1 or a.repeats < 1:
         raise OohmgError("bench: --poses and --repeats must be at least 1")
     if a.threads is not None and not 1 <= a.threads <= 1024:

@@ -101,45 +101,6 @@ class PosePrompt:
         parts.append("." * -(-(self.length - prev - 1) // 4))
         return f"PosePrompt(T={self.length}): " + "".join(parts)
 
-    def draw(self, ax=None, view: str = "front"):
-        """A timeline of the prompt: frames on the x axis, a small skeleton at each key (via ``viz``).
-
-        Returns the matplotlib axis (a new figure's when ``ax`` is None).
-        """
-        from . import viz  # a higher layer's drawing helpers; only this method needs matplotlib
-        from .skeleton import forward_kinematics
-
-        if ax is None:
-            from matplotlib.backends.backend_agg import FigureCanvasAgg
-            from matplotlib.figure import Figure
-            fig = Figure(figsize=(max(4.0, 0.9 * len(self.keys) + 3.0), 1.9))  # no pyplot: no global state
-            FigureCanvasAgg(fig)
-            ax = fig.add_subplot(1, 1, 1)
-        T = self.length
-        ax.axhline(0, color=viz.GROUND_COLOUR, lw=1)
-        ax.scatter(range(T), [0] * T, s=4, color=viz.GROUND_COLOUR, zorder=2)
-        ax.set_xlim(-0.08 * T, 1.08 * T)
-        ax.set_ylim(-0.35, 1.25)
-        ax.set_yticks([])
-        ax.set_xlabel("frame")
-        for s in ("left", "right", "top"):
-            ax.spines[s].set_visible(False)
-        width = 0.16 * T  # thumbnail width in frames (data units)
-        for f, k in self.keys.items():
-            joints = forward_kinematics(k.pose[None])[0]
-            ax.scatter([f], [0], s=30, color="k", zorder=3)
-            inset = ax.inset_axes([f - width / 2, 0.08, width, 0.95], transform=ax.transData)
-            viz.plot_skeleton(inset, joints, view, linewidth=1.2, marker_size=1.2)
-            p = viz.project(joints.numpy(), view)
-            c, half = (p.max(0) + p.min(0)) / 2, 0.55 * float((p.max(0) - p.min(0)).max()) + 0.05
-            inset.set_xlim(c[0] - half, c[0] + half)
-            inset.set_ylim(c[1] - half, c[1] + half)
-            inset.set_aspect("equal")
-            inset.axis("off")
-            ax.text(f, -0.12, k.label, ha="center", va="top", fontsize=7)
-        ax.set_title(f"pose prompt: {len(self.keys)} known of {T} frames", fontsize=8)
-        return ax
-
 
 # ------------------------------------------------------------------------------------------------- helpers
 def _check_frame(f, T: int) -> int:
@@ -240,3 +201,10 @@ def with_initial_pose(prompt: PosePrompt, pose=None) -> PosePrompt:
         pose = load_prior().initial_pose()
     keys = {0: Key(_as_pose(pose, "initial pose"), "initial pose"), **prompt.keys}
     return PosePrompt(prompt.length, keys, prompt.fps)
+
+
+def kp_frames(K: int, T: int) -> list[int]:
+    """Where a K-pose KP prompt places its poses in T frames: evenly, ``round((k + 1) T / (K + 1))``."""
+    if K < 1 or T < K:
+        raise OohmgError(f"cannot place {K} poses in {T} frames")
+    return [min(T - 1, round((k + 1) * T / (K + 1))) for k in range(K)]

@@ -25,10 +25,12 @@ the wall-clock rates were about 24 and 10 poses/s.
 from __future__ import annotations
 
 import ctypes
+import hashlib
 import ctypes.util
 import math
 import os
 import sys
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -410,3 +412,42 @@ def contact_sheet(images) -> np.ndarray:
     if images.ndim != 4 or images.shape[-1] not in (3, 4):
         raise OohmgError(f"contact_sheet takes (K, H, W, 3) images, got shape {images.shape}")
     return np.concatenate(list(images), axis=1)
+
+
+def poses_key(poses: torch.Tensor, image_size: int) -> str:
+    """A short hash of the poses and the render size: the render cache's file name."""
+    h = hashlib.sha256(poses.float().contiguous().numpy().tobytes())
+    h.update(f"size={image_size}".encode())
+    return h.hexdigest()[:16]
+
+
+def render_cached(poses: torch.Tensor, image_size: int, cache_dir,
+                  chunk: int = 256) -> np.ndarray:
+    """uint8 ``(N, 5, S, S, 3)`` renders of ``poses`` by :class:`Renderer`, from ``cache_dir`` (a folder)
+    when rendered before (the teacher's and TPA's training data).
+
+    Rendered in chunks into a ``.npy`` memmap beside the final name, renamed when complete, so an
+    interrupted run leaves no half file that looks finished.
+    """
+    from tqdm.auto import tqdm
+
+    path = Path(cache_dir) / f"renders_{poses_key(poses, image_size)}_{image_size}px.npy"
+    if path.exists():
+        arr = np.load(path, mmap_mode="r")
+        if arr.shape[0] == len(poses):
+            return arr
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".partial.npy")
+    renderer = Renderer(image_size)
+    shape = (len(poses), 5, image_size, image_size, 3)
+    out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.uint8, shape=shape)
+    with tqdm(total=len(poses), desc=f"rendering {len(poses)} poses x 5 views at {image_size}px",
+              unit="pose") as bar:
+        for s in range(0, len(poses), chunk):
+            out[s:s + chunk] = renderer.render(poses[s:s + chunk], progress=False)
+            bar.update(len(poses[s:s + chunk]))
+    out.flush()
+    del out
+    renderer.close()
+    tmp.replace(path)
+    return np.load(path, mmap_mode="r")

@@ -120,3 +120,11 @@ def mirror_pose(pose: torch.Tensor) -> torch.Tensor:
     m = pose[..., MIRROR, :].clone()
     m[..., 1:] = -m[..., 1:]
     return m
+
+
+def root_relative_joints(poses: torch.Tensor) -> torch.Tensor:
+    """``(..., 24, 3)`` axis-angle -> ``(..., 24, 3)`` joints (metres) of the body alone: root rotation at
+    identity and pelvis at the origin, so where a body stands and which way it faces do not count."""
+    body = poses.clone()
+    body[..., 0, :] = 0
+    return forward_kinematics(body)

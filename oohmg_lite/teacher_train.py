@@ -35,6 +35,7 @@ import torch.nn.functional as F
 from .assets import REPO_ROOT, assets_dir, atomic_save, atomic_write, register_asset
 from .errors import OohmgError
 from .teacher import BANK, CHECKPOINT, MiniArch, MiniTeacher
+from .render import poses_key, render_cached  # noqa: F401 (re-exported: they lived here)
 from .train import recall_at  # the report's Recall@K; re-exported: it lived here
 
 CACHE_DIR = REPO_ROOT / "cache" / "teacher"
@@ -184,46 +185,6 @@ def build_poses(cfg: TeacherConfig) -> tuple[torch.Tensor, np.ndarray]:
     fold = tilted[torch.from_numpy(rng.random(len(tilted)) < 0.5)]
     poses[fold] = fold_root(poses[fold])
     return poses, np.array(labels)
-
-
-def poses_key(poses: torch.Tensor, image_size: int) -> str:
-    """A short hash of the poses and the render size: the render cache's file name."""
-    h = hashlib.sha256(poses.float().contiguous().numpy().tobytes())
-    h.update(f"size={image_size}".encode())
-    return h.hexdigest()[:16]
-
-
-def render_cached(poses: torch.Tensor, image_size: int, cache_dir: Path = CACHE_DIR,
-                  chunk: int = 256) -> np.ndarray:
-    """uint8 ``(N, 5, S, S, 3)`` renders of ``poses``, from ``cache_dir`` when rendered before.
-
-    Rendered in chunks into a ``.npy`` memmap beside the final name, renamed when complete, so an
-    interrupted run leaves no half file that looks finished.
-    """
-    from tqdm.auto import tqdm
-
-    from .render import Renderer
-
-    path = Path(cache_dir) / f"renders_{poses_key(poses, image_size)}_{image_size}px.npy"
-    if path.exists():
-        arr = np.load(path, mmap_mode="r")
-        if arr.shape[0] == len(poses):
-            return arr
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".partial.npy")
-    renderer = Renderer(image_size)
-    shape = (len(poses), 5, image_size, image_size, 3)
-    out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.uint8, shape=shape)
-    with tqdm(total=len(poses), desc=f"rendering {len(poses)} poses x 5 views at {image_size}px",
-              unit="pose") as bar:
-        for s in range(0, len(poses), chunk):
-            out[s:s + chunk] = renderer.render(poses[s:s + chunk], progress=False)
-            bar.update(len(poses[s:s + chunk]))
-    out.flush()
-    del out
-    renderer.close()
-    tmp.replace(path)
-    return np.load(path, mmap_mode="r")
 
 
 # ------------------------------------------------------------------------------------------------

@@ -42,8 +42,8 @@ import torch
 
 from .errors import OohmgError
 from .motion import BODY, NUM_FEATURES, ROOT, complete_long, from_features, to_features
-from .prompts import Key, PosePrompt, from_keys, with_initial_pose
-from .skeleton import forward_kinematics
+from .prompts import Key, PosePrompt, from_keys, kp_frames, with_initial_pose
+from .skeleton import forward_kinematics, root_relative_joints
 
 TextToPose = Callable[[list], torch.Tensor]
 MAX_SECONDS = 60.0  # longest motion; past one window (3 s) it is made window by window (motion.complete_long)
@@ -321,9 +321,8 @@ def generate_motions(texts: list[str], T: int = 60, initial_pose: bool = True,
 
 def complete_kp(condition_poses: torch.Tensor, T: int = 60, initial_pose: bool = False, model=None) -> Motion:
     """The KP protocol (Sec. 2.6) for the motion model: ``(K, 24, 3)`` condition poses placed at
-    ``metrics.kp_frames(K, T)`` as body-only keys (cluster poses have no meaningful root), completed.
+    ``prompts.kp_frames(K, T)`` as body-only keys (cluster poses have no meaningful root), completed.
     ``initial_pose`` off by default: KP asks whether the given poses are kept, not what else is added."""
-    from .metrics import kp_frames
     c = torch.as_tensor(condition_poses, dtype=torch.float32)
     if c.dim() != 3 or c.shape[1:] != (24, 3):
         raise OohmgError(f"condition poses must have shape (K, 24, 3), got {tuple(c.shape)}")
@@ -341,7 +340,6 @@ def pose_variety(motion) -> float:
     that holds one pose, larger the more the body changes. Root-relative joints (where the body stands and
     faces does not count), as ``metrics.kp`` measures. motion: a :class:`Motion`, ``(pose, trans)`` or a
     ``(T, 24, 3)`` pose."""
-    from .metrics import root_relative_joints
     pose = motion.pose if isinstance(motion, Motion) else motion[0] if isinstance(motion, (tuple, list)) else motion
     if not isinstance(pose, torch.Tensor) or pose.dim() != 3 or pose.shape[1:] != (24, 3) or len(pose) < 2:
         raise OohmgError("pose_variety needs a motion of at least 2 frames, (T, 24, 3)")

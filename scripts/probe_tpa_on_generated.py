@@ -15,7 +15,8 @@ import json, sys, time
 from pathlib import Path
 import numpy as np, torch, torch.nn.functional as F
 torch.set_num_threads(1)
-from oohmg_lite import tpa as TP, text2pose as T2P, train, retrieval as R
+from oohmg_lite import tpa as TP, text2pose as T2P, train
+from oohmg_lite.eval import retrieval as R
 from oohmg_lite.teacher import load_teacher, load_bank
 from oohmg_lite.prior import load_prior
 from oohmg_lite.pose_sampling import concept_poses
@@ -74,7 +75,7 @@ if stage == "t2p":
     torch.save(G.state_dict(), OUT / "t2p_new.pt"); log("t2p train s", round(time.time() - t0))
 
 if stage == "eval":
-    from oohmg_lite.heldout import load_suite, judge, wilson
+    from oohmg_lite.eval.heldout import load_suite, judge, wilson
     texts, want = load_suite()
     tf = F.normalize(teacher.encode_text(texts), dim=-1)
     old_tpa = TP.load_tpa(); new_tpa = load_new_tpa() if (OUT / "tpa_new.pt").exists() else None

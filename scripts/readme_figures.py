@@ -28,7 +28,7 @@ BENCH_CMD = "python -m oohmg_lite bench --threads 1 --repeats 7"
 
 def paraphrase_figures() -> dict:
     import numpy as np
-    from oohmg_lite import retrieval
+    from oohmg_lite.eval import retrieval
     from oohmg_lite.teacher import load_bank, load_teacher
     teacher, bank = load_teacher("mini"), load_bank()
     hits = retrieval.paraphrase_accuracy(teacher, bank, retrieval.PARAPHRASES)

@@ -4,7 +4,7 @@ import zlib
 import torch
 import torch.nn.functional as F
 
-from oohmg_lite import metrics as M
+from oohmg_lite.eval import metrics as M
 from oohmg_lite.errors import OohmgError
 from oohmg_lite.skeleton import rest_joints
 

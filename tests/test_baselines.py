@@ -4,9 +4,9 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from oohmg_lite import baselines as B
+from oohmg_lite.eval import baselines as B
 from oohmg_lite import data
-from oohmg_lite import metrics as M
+from oohmg_lite.eval import metrics as M
 from oohmg_lite.errors import OohmgError
 from oohmg_lite.prompts import Key, PosePrompt, from_keys
 from oohmg_lite.skeleton import PELVIS_HEIGHT, full_pose, rest_joints

@@ -3,7 +3,7 @@ import json
 import subprocess
 import sys
 
-from oohmg_lite import bench
+from oohmg_lite.eval import bench
 
 EXPECTED = {"render_5views_64px_poses_per_s", "render_5views_224px_poses_per_s", "original_pipeline_poses_per_s",
             "render_5views_64px_torch_poses_per_s", "original_pipeline_torch_poses_per_s", "tpa_poses_per_s",

@@ -4,7 +4,7 @@ import json
 import pytest
 import torch
 
-from oohmg_lite import experiments as ex
+from oohmg_lite.eval import experiments as ex
 from oohmg_lite.errors import OohmgError
 
 Q = ex.ExperimentConfig.quick()

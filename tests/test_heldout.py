@@ -1,13 +1,13 @@
-"""The held-out paraphrase suite (oohmg_lite/heldout.py) and the method registry (oohmg_lite/methods.py)."""
+"""The held-out paraphrase suite (oohmg_lite/eval/heldout.py) and the method registry (oohmg_lite/eval/methods.py)."""
 import json
 
 import pytest
 import torch
 
-from oohmg_lite import heldout as H
+from oohmg_lite.eval import heldout as H
 from oohmg_lite.assets import asset_path
 from oohmg_lite.errors import OohmgError
-from oohmg_lite.methods import POSE_METHODS, pose_generator
+from oohmg_lite.eval.methods import POSE_METHODS, pose_generator
 from oohmg_lite.posecodes import CONCEPTS
 from oohmg_lite.pose_sampling import example_pose
 

@@ -4,7 +4,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from oohmg_lite import metrics as M
+from oohmg_lite.eval import metrics as M
 from oohmg_lite.assets import read_manifest
 from oohmg_lite.errors import OohmgError
 from oohmg_lite.skeleton import full_pose, rest_joints
@@ -62,7 +62,7 @@ def test_teacher_score_matched_beats_mismatched_and_uses_the_pipeline():
 
 
 def test_pipeline_features_is_retrievals_in_chunks_with_unit_rows():
-    from oohmg_lite import retrieval
+    from oohmg_lite.eval import retrieval
     assert M.pipeline_features is retrieval.pipeline_features          # one function, re-exported here
     teacher = FakeTeacher()
     poses = _random_poses(70, 2)

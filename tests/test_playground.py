@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 import torch
 
-from oohmg_lite import playground as P
+from oohmg_lite.classroom import playground as P
 from oohmg_lite.captions import example_pose
 from oohmg_lite.errors import OohmgError
 from oohmg_lite.export import read_bvh, read_glb
-from oohmg_lite.widgets import MotionPlayer
+from oohmg_lite.classroom.widgets import MotionPlayer
 from stand_ins import FakeTeacher
 
 CONCEPT_OF = {"arms": "arms up", "squat": "squat", "kneel": "kneel", "star": "star"}

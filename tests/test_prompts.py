@@ -88,10 +88,11 @@ def test_validation():
         P.from_keys([(2.5, pose)], T=10)
 
 
-def test_draw_makes_a_thumbnail_per_key():
+def test_prompt_timeline_makes_a_thumbnail_per_key():
+    from oohmg_lite.classroom.viz import prompt_timeline
     g = FakeGenerator()
     p = P.with_initial_pose(P.fore_middle_post("a", "b", "c", T=30, generator=g), torch.zeros(24, 3))
-    ax = p.draw()
+    ax = prompt_timeline(p)
     assert len(ax.child_axes) == 4  # one skeleton inset per key
     assert [t.get_text() for t in ax.texts] == ["init", "a", "b", "c"]
     assert ax.get_xlim()[0] < 0 < 29 < ax.get_xlim()[1]

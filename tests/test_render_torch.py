@@ -202,7 +202,7 @@ def test_cuda_matches_cpu(poses, tr):
 def test_optimisers_through_the_pipeline():
     """Optimize / VPoserOptimize with objective="pipeline" descend through this renderer: a few steps raise
     the pipeline's cosine with the text."""
-    from oohmg_lite.baselines import Optimize
+    from oohmg_lite.eval.baselines import Optimize
     from oohmg_lite.tpa import load_tpa
     opt = Optimize(load_tpa(), steps=8, lr=0.05, objective="pipeline")
     pose = opt.generate(["a person raising both arms above the head"])

@@ -10,7 +10,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from oohmg_lite import retrieval as R
+from oohmg_lite.eval import retrieval as R
 from oohmg_lite import teacher as T
 from oohmg_lite.assets import read_manifest
 from oohmg_lite.captions import CONCEPTS, example_pose

@@ -10,7 +10,7 @@ import pytest
 import torch
 from scipy.stats import norm
 
-from oohmg_lite import study as S
+from oohmg_lite.classroom import study as S
 from oohmg_lite.errors import OohmgError
 
 POSE_Q = {"ours": 1.0, "avatarclip": 0.4, "matching": 0.0}
@@ -264,7 +264,7 @@ def test_widget_clicks_write_unshuffled_answers(tmp_path):
 
 
 def test_widget_3d_view_builds_viewers(tmp_path):
-    from oohmg_lite import widgets
+    from oohmg_lite.classroom import widgets
     qs = questions(1, 1, T=3)
     w = S.StudyWidget(qs, "carol", tmp_path / "w.jsonl", view="3d")
     views = [card.children[1] for card in w.items_box.children]

@@ -237,7 +237,8 @@ def test_rebuild_bank_resumes(teacher, small_bank, monkeypatch, tmp_path):
 
 
 def test_two_step_tpa_distillation_then_generator_and_metric(teacher, small_bank, tmp_path, one_thread):
-    from oohmg_lite import metrics, tpa
+    from oohmg_lite import tpa
+    from oohmg_lite.eval import metrics
     from oohmg_lite.text2pose import Text2PoseConfig, train_text2pose
 
     bank, _ = small_bank

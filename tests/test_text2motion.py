@@ -9,7 +9,7 @@ import torch
 from oohmg_lite import data, motion
 from oohmg_lite import text2motion as t2m
 from oohmg_lite.errors import OohmgError
-from oohmg_lite.metrics import root_relative_joints
+from oohmg_lite.eval.metrics import root_relative_joints
 from oohmg_lite.prior import load_prior
 from oohmg_lite.prompts import PosePrompt, from_keys, pose_prompt
 

@@ -1,10 +1,10 @@
-"""Tests for oohmg_lite.viz: figure structure, projections, GIF frames, atomic files."""
+"""Tests for oohmg_lite.classroom.viz: figure structure, projections, GIF frames, atomic files."""
 import numpy as np
 import pytest
 import torch
 from PIL import Image
 
-from oohmg_lite import viz
+from oohmg_lite.classroom import viz
 from oohmg_lite.body import load_body
 from oohmg_lite.errors import OohmgError
 from oohmg_lite.skeleton import JOINT_INDEX, PELVIS_HEIGHT, forward_kinematics

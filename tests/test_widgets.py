@@ -1,4 +1,4 @@
-"""Tests for oohmg_lite.widgets: in-place geometry updates, the motion player, the static fallback."""
+"""Tests for oohmg_lite.classroom.widgets: in-place geometry updates, the motion player, the static fallback."""
 import base64
 import io
 
@@ -7,7 +7,7 @@ import pytest
 import torch
 from PIL import Image
 
-from oohmg_lite import viz, widgets
+from oohmg_lite.classroom import viz, widgets
 from oohmg_lite.body import load_body
 from oohmg_lite.data import Clip
 from oohmg_lite.errors import OohmgError

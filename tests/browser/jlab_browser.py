@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from oohmg_lite.widgets import BACKGROUND
+from oohmg_lite.classroom.widgets import BACKGROUND
 
 REPO = Path(__file__).resolve().parents[2]
 VENV_BIN = Path(sys.executable).parent

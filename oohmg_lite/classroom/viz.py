@@ -1,7 +1,7 @@
 """Static pictures of poses and motions with matplotlib: skeletons, meshes, camera strips, GIFs.
 
 These figures are what the notebooks show when they are read without a kernel (on a code host, in CI),
-and what the widgets (``oohmg_lite.widgets``) fall back to. Every function returns a
+and what the widgets (``oohmg_lite.classroom.widgets``) fall back to. Every function returns a
 ``matplotlib.figure.Figure`` built without pyplot, so nothing depends on a display and no figure leaks
 into a global list; a notebook displays the returned object once.
 
@@ -27,10 +27,10 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 
-from .assets import atomic_write
-from .body import SKIN_RGB
-from .errors import OohmgError
-from .skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, forward_kinematics
+from ..assets import atomic_write
+from ..body import SKIN_RGB
+from ..errors import OohmgError
+from ..skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, forward_kinematics
 
 LEFT_COLOUR = "#1f6fd1"      # the body's left side
 RIGHT_COLOUR = "#d62f2f"     # the body's right side
@@ -199,7 +199,7 @@ def _load_default_body(body):
     if body is not None:
         return body
     try:
-        from .body import load_body
+        from ..body import load_body
     except ImportError as e:
         raise OohmgError(f"drawing a mesh needs oohmg_lite.body ({e})") from None
     return load_body()
@@ -428,7 +428,7 @@ def view_strip(images, azimuths=None, titles=None, panel_size: float = 1.8) -> F
     n, v = im.shape[:2]
     if azimuths is None:
         try:
-            from .render import AZIMUTHS as azimuths
+            from ..render import AZIMUTHS as azimuths
         except ImportError:
             azimuths = PAPER_AZIMUTHS
         if len(azimuths) != v:
@@ -498,6 +498,40 @@ def motion_filmstrip(joints, n: int = 8, view: str = "side", fps: float | None =
         ax.set_title("path (top)", fontsize=7)
     fig.subplots_adjust(left=0.01, right=0.99, bottom=0.02, top=0.85, wspace=0.04)
     return fig
+
+
+def prompt_timeline(prompt, ax=None, view: str = "front"):
+    """A timeline of a :class:`~oohmg_lite.prompts.PosePrompt`: frames on the x axis, a small skeleton at
+    each key.
+
+    Returns the matplotlib axis (a new figure's when ``ax`` is None).
+    """
+    if ax is None:
+        ax = _new_figure(max(4.0, 0.9 * len(prompt.keys) + 3.0), 1.9).add_subplot(1, 1, 1)
+    T = prompt.length
+    ax.axhline(0, color=GROUND_COLOUR, lw=1)
+    ax.scatter(range(T), [0] * T, s=4, color=GROUND_COLOUR, zorder=2)
+    ax.set_xlim(-0.08 * T, 1.08 * T)
+    ax.set_ylim(-0.35, 1.25)
+    ax.set_yticks([])
+    ax.set_xlabel("frame")
+    for s in ("left", "right", "top"):
+        ax.spines[s].set_visible(False)
+    width = 0.16 * T  # thumbnail width in frames (data units)
+    for f, k in prompt.keys.items():
+        joints = forward_kinematics(k.pose[None])[0]
+        ax.scatter([f], [0], s=30, color="k", zorder=3)
+        inset = ax.inset_axes([f - width / 2, 0.08, width, 0.95], transform=ax.transData)
+        plot_skeleton(inset, joints, view, linewidth=1.2, marker_size=1.2)
+        p = project(joints.numpy(), view)
+        c, half = (p.max(0) + p.min(0)) / 2, 0.55 * float((p.max(0) - p.min(0)).max()) + 0.05
+        inset.set_xlim(c[0] - half, c[0] + half)
+        inset.set_ylim(c[1] - half, c[1] + half)
+        inset.set_aspect("equal")
+        inset.axis("off")
+        ax.text(f, -0.12, k.label, ha="center", va="top", fontsize=7)
+    ax.set_title(f"pose prompt: {len(prompt.keys)} known of {T} frames", fontsize=8)
+    return ax
 
 
 def heatmap(matrix, row_labels=None, col_labels=None, title: str | None = None, cmap: str = "viridis",

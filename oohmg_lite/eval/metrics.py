@@ -34,11 +34,12 @@ from typing import Callable, Sequence
 import torch
 import torch.nn.functional as F
 
-from .errors import OohmgError
+from ..errors import OohmgError
 from .retrieval import _poses, pipeline_features  # noqa: F401 (re-exported: notebook 05 calls it from here)
-from .rotations import axis_angle_to_rotation_6d
-from .skeleton import NUM_BODY_JOINTS, NUM_JOINTS, forward_kinematics
-from .train import recall_at
+from ..rotations import axis_angle_to_rotation_6d
+from ..prompts import kp_frames  # noqa: F401 (re-exported: where a KP prompt puts its poses)
+from ..skeleton import NUM_BODY_JOINTS, NUM_JOINTS, forward_kinematics, root_relative_joints  # noqa: F401
+from ..train import recall_at
 
 DEFAULT_KS = (1, 5, 10)
 
@@ -69,14 +70,6 @@ def _text_features(texts, teacher, text_feats) -> torch.Tensor:
     if teacher is None:
         raise OohmgError("give text_feats or a teacher to encode the texts")
     return _feats(teacher.encode_text(list(texts)), "teacher text features")
-
-
-def root_relative_joints(poses: torch.Tensor) -> torch.Tensor:
-    """``(..., 24, 3)`` axis-angle -> ``(..., 24, 3)`` joints (metres) of the body alone: root rotation at
-    identity and pelvis at the origin, so where a body stands and which way it faces do not count."""
-    body = poses.clone()
-    body[..., 0, :] = 0
-    return forward_kinematics(body)
 
 
 # ============================================================================================ text-to-pose
@@ -186,9 +179,9 @@ def cycle_loss(poses, text_feats: torch.Tensor, config: CycleConfig | None = Non
     reports the loss on them: only a pose -> text mapping that generalises scores low. The training loss
     and the constant-predictor ``floor`` are reported beside it.
     """
-    from . import train
-    from .nets import ResNetMLP
-    from .tpa import distill_loss
+    from .. import train
+    from ..nets import ResNetMLP
+    from ..tpa import distill_loss
 
     config = config or CycleConfig.lite()
     poses = _poses(poses)
@@ -259,7 +252,7 @@ def motion_in_distrib(motions, motion_vae, reduction: str = "mean"):
     A motion longer than the VAE's window is cut into equal consecutive chunks (features computed on the
     whole motion first), and its error is the frame-weighted mean over them. ``reduction="none"``: ``(N,)``.
     """
-    from .motion import NUM_FEATURES, to_features
+    from ..motion import NUM_FEATURES, to_features
 
     if reduction not in ("mean", "none"):
         raise OohmgError(f"reduction must be 'mean' or 'none', got {reduction!r}")
@@ -391,7 +384,7 @@ def condition_pose_clusters(n_clusters: int = 256, seed: int = 0, poses: torch.T
     coarser still). Each cluster is represented by its member closest to the centre, so every condition
     pose is a real pose. Returns ``(n_clusters, 24, 3)``, sorted by cluster size (largest first).
     """
-    from . import data
+    from .. import data
 
     poses = data.pose_bank(fps=20) if poses is None else _poses(poses)
     if isinstance(n_clusters, bool) or not isinstance(n_clusters, int) or not 1 <= n_clusters <= len(poses):
@@ -439,13 +432,6 @@ def sample_kp_conditions(K: int, n: int, seed: int = 0, clusters: torch.Tensor |
     g = torch.Generator().manual_seed(seed)
     idx = torch.stack([torch.randperm(len(clusters), generator=g)[:K] for _ in range(n)])
     return clusters[idx]
-
-
-def kp_frames(K: int, T: int) -> list[int]:
-    """Where a K-pose KP prompt places its poses in T frames: evenly, ``round((k + 1) T / (K + 1))``."""
-    if K < 1 or T < K:
-        raise OohmgError(f"cannot place {K} poses in {T} frames")
-    return [min(T - 1, round((k + 1) * T / (K + 1))) for k in range(K)]
 
 
 # ================================================================================================ tables

@@ -34,7 +34,7 @@ import ipywidgets as W
 import torch
 
 from . import viz
-from .errors import OohmgError
+from ..errors import OohmgError
 from .widgets import MotionPlayer, PoseViewer, _bundle
 
 METHODS = ("wordless", "text", "matching", "vposer-optimize")   # the CLI's --method names
@@ -72,13 +72,13 @@ class Models:
 
     @classmethod
     def load(cls, optimize_steps: int = OPTIMIZE_STEPS) -> "Models":
-        from .baselines import Matching, VPoserOptimize
-        from .methods import TEXT_MODE_WEIGHTS
-        from .motion import load_motion_model
-        from .prior import load_prior
-        from .teacher import load_bank, load_teacher
-        from .text2pose import load_text2pose
-        from .tpa import load_tpa
+        from ..eval.baselines import Matching, VPoserOptimize
+        from ..eval.methods import TEXT_MODE_WEIGHTS
+        from ..motion import load_motion_model
+        from ..prior import load_prior
+        from ..teacher import load_bank, load_teacher
+        from ..text2pose import load_text2pose
+        from ..tpa import load_tpa
 
         teacher, tpa, prior = load_teacher("mini"), load_tpa(), load_prior()
         wordless = load_text2pose()
@@ -289,7 +289,7 @@ class Playground(W.VBox):
     @_threads
     def make_motion(self):
         """The timeline's keys -> a motion (``text2motion.keys_to_motion``), played in a ``MotionPlayer``."""
-        from .text2motion import keys_to_motion
+        from ..text2motion import keys_to_motion
         if not self.timeline.keys:
             raise OohmgError("add at least one key first")
         t0 = time.perf_counter()

@@ -11,7 +11,7 @@ any layout. Three rules shape the code:
   as a three.js animation clip (24 rigid joint groups of the mannequin, a keyframe track each for position
   and rotation), which the browser plays at the motion's fps while the kernel does other work.
 - **A picture for readers without a front end.** ``_repr_mimebundle_`` carries the widget view *and* a
-  static ``image/png`` (``oohmg_lite.viz``) *and* a one-line ``text/plain``, so a notebook read on a code
+  static ``image/png`` (``oohmg_lite.classroom.viz``) *and* a one-line ``text/plain``, so a notebook read on a code
   host, converted by nbconvert, or checked by nbval still shows the pose or a filmstrip of the motion.
 """
 from __future__ import annotations
@@ -24,8 +24,8 @@ import pythreejs as three
 import torch
 
 from . import viz
-from .errors import OohmgError
-from .skeleton import NUM_JOINTS
+from ..errors import OohmgError
+from ..skeleton import NUM_JOINTS
 
 MODES = ("mesh", "skeleton", "both")
 BACKGROUND = "#f3f0ea"
@@ -97,7 +97,7 @@ class PoseViewer(W.VBox):
     def __init__(self, pose=None, body=None, mode: str = "mesh", width: int = 400, height: int = 400,
                  background: str = BACKGROUND, trans=None, **kwargs):
         if body is None:
-            from .body import load_body
+            from ..body import load_body
             body = load_body()
         self.body = body
         self.faces = np.asarray(body.faces, dtype=np.int64)
@@ -317,7 +317,7 @@ class _RigidRig:
     browser's ``AnimationMixer`` plays it with no help from the kernel."""
 
     def __init__(self, body):
-        from .skeleton import PARENTS, rest_joints
+        from ..skeleton import PARENTS, rest_joints
         J = rest_joints().numpy().astype(np.float32)
         vj = np.asarray(body.vertex_joint)
         rest = np.asarray(body.rest_vertices, np.float32)
@@ -455,8 +455,8 @@ class MotionPlayer(W.VBox):
 
     def _pose_frames(self, pose: np.ndarray, trans) -> None:
         """Every frame's vertices and joints (and, on the mannequin, its joints' world rotations)."""
-        from .body import Mannequin
-        from .skeleton import forward_kinematics
+        from ..body import Mannequin
+        from ..skeleton import forward_kinematics
         b = self.viewer.body
         vs, js, rs = [], [], []
         with torch.no_grad():

@@ -41,10 +41,10 @@ from dataclasses import dataclass, field
 import torch
 import torch.nn.functional as F
 
-from .errors import OohmgError
-from .rotations import (axis_angle_to_matrix, matrix_to_axis_angle, rotation_6d_to_axis_angle,
+from ..errors import OohmgError
+from ..rotations import (axis_angle_to_matrix, matrix_to_axis_angle, rotation_6d_to_axis_angle,
                         rotation_6d_to_matrix, slerp_matrix)
-from .skeleton import NUM_BODY_JOINTS, NUM_JOINTS, PELVIS_HEIGHT, forward_kinematics, full_pose
+from ..skeleton import NUM_BODY_JOINTS, NUM_JOINTS, PELVIS_HEIGHT, forward_kinematics, full_pose
 
 
 def _text_features(texts_or_features, encode_text) -> torch.Tensor:
@@ -68,10 +68,10 @@ class Matching:
 
     def __init__(self, teacher=None, bank=None):
         if teacher is None:
-            from .teacher import load_teacher
+            from ..teacher import load_teacher
             teacher = load_teacher("mini")
         if bank is None:
-            from .teacher import load_bank
+            from ..teacher import load_bank
             bank = load_bank()
         if bank.features.shape[1] != teacher.dim:
             raise OohmgError(f"the bank's features are {bank.features.shape[1]}-d but the teacher's "
@@ -143,7 +143,7 @@ class _TPAOptimizer:
     def __init__(self, tpa=None, steps: int = 1000, lr: float = 0.05, tol: float = 1e-4, patience: int = 10,
                  objective: str = "tpa"):
         if tpa is None:
-            from .tpa import load_tpa
+            from ..tpa import load_tpa
             tpa = load_tpa()
         if steps < 1 or lr <= 0 or tol < 0 or patience < 1:
             raise OohmgError(f"need steps >= 1, lr > 0, tol >= 0, patience >= 1; got steps={steps}, lr={lr}, "
@@ -156,7 +156,7 @@ class _TPAOptimizer:
 
     def _cos(self, body_matrots: torch.Tensor, f: torch.Tensor) -> torch.Tensor:
         if self.objective == "pipeline":
-            from .teacher import differentiable_pipeline
+            from ..teacher import differentiable_pipeline
             eye = torch.eye(3, dtype=body_matrots.dtype, device=body_matrots.device)
             n = body_matrots.shape[0]
             full = torch.cat([eye.expand(n, 1, 3, 3), body_matrots, eye.expand(n, NUM_JOINTS - 1 - NUM_BODY_JOINTS,
@@ -230,7 +230,7 @@ class VPoserOptimize(_TPAOptimizer):
                  tol: float = 1e-4, patience: int = 10, objective: str = "tpa"):
         super().__init__(tpa, steps, lr, tol, patience, objective)
         if prior is None:
-            from .prior import load_prior
+            from ..prior import load_prior
             prior = load_prior()
         self.prior, self.lambda_l2 = prior, lambda_l2
 
@@ -283,7 +283,7 @@ class Interpolation:
     """Slerp between key poses: ``generate_motion(prompt, T) -> pose (T, 24, 3), trans (T, 3)``.
 
     ``prompt``: a ``prompts.PosePrompt`` (its keys at their frames; its length is T); ``(K, 24, 3)``
-    poses (spread over T by ``metrics.kp_frames``); or a text: its ``top`` best bank poses by teacher
+    poses (spread over T by ``prompts.kp_frames``); or a text: its ``top`` best bank poses by teacher
     score (Top5, AvatarCLIP's use of the baseline, Sec. 2.1), best first, spread the same way.
     ``trans`` stands the pelvis still at the rest height: the baseline has no notion of travel.
     """
@@ -298,8 +298,8 @@ class Interpolation:
         return self._matching
 
     def generate_motion(self, prompt, T: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        from .metrics import kp_frames
-        from .prompts import PosePrompt
+        from ..prompts import kp_frames
+        from ..prompts import PosePrompt
 
         if isinstance(prompt, PosePrompt):
             if T is not None and T != prompt.length:
@@ -334,7 +334,7 @@ class MatchingNearestWindow:
     """
 
     def __init__(self, matching: Matching | None = None, clips=None, fps: float = 20.0):
-        from . import data
+        from .. import data
 
         self._matching = matching
         clips = data.load_clips() if clips is None else list(clips)

@@ -3,7 +3,7 @@ baselines (supplementary 2.1). One place that the CLI's ``pose --method``, the p
 suite (``heldout``) build them from. Imports nothing heavy until a method is asked for."""
 from __future__ import annotations
 
-from .errors import OohmgError
+from ..errors import OohmgError
 
 POSE_METHODS = ("wordless", "text", "matching", "optimize", "vposer-optimize")
 TEXT_MODE_WEIGHTS = "text2pose/t2p_text_lite.pt"  # made by: train t2p --mode text
@@ -17,13 +17,13 @@ def pose_generator(method: str, objective: str = "tpa"):
     if objective != "tpa" and method not in ("optimize", "vposer-optimize"):
         raise OohmgError(f"pose: --objective applies to --method optimize and vposer-optimize, not {method}")
     if method in ("wordless", "text"):
-        from .text2pose import load_text2pose
+        from ..text2pose import load_text2pose
         return load_text2pose() if method == "wordless" else load_text2pose(TEXT_MODE_WEIGHTS)
     from . import baselines
     if method == "matching":
         return baselines.Matching()
-    from .prior import load_prior
-    from .tpa import load_tpa
+    from ..prior import load_prior
+    from ..tpa import load_tpa
     if method == "optimize":
         return baselines.Optimize(load_tpa(), objective=objective)
     return baselines.VPoserOptimize(load_tpa(), load_prior(), objective=objective)

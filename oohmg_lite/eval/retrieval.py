@@ -29,10 +29,10 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .assets import asset_path, read_manifest
-from .errors import OohmgError
-from .skeleton import NUM_JOINTS
-from .train import recall_at
+from ..assets import asset_path, read_manifest
+from ..errors import OohmgError
+from ..skeleton import NUM_JOINTS
+from ..train import recall_at
 
 # The hand-written paraphrases: a shipped asset (hash-checked), which tests/data/paraphrases.jsonl links to.
 PARAPHRASES = "texts/paraphrases.jsonl"
@@ -69,7 +69,7 @@ def heldout_set(config="lite") -> tuple[torch.Tensor, list[str], np.ndarray]:
     no training pose was given), N source labels. Rebuilt from the config (same seeds, same split), so no
     training cache is needed; a few seconds (the captioner runs over every training pose to know which
     strings it saw)."""
-    from .teacher_train import TeacherConfig, build_poses, make_captions, split
+    from ..teacher_train import TeacherConfig, build_poses, make_captions, split
 
     if isinstance(config, str):
         if config not in ("lite", "paper"):
@@ -155,8 +155,8 @@ def retrieve(teacher, bank, texts: list[str], k: int = 3) -> tuple[torch.Tensor,
 
 def shown_concepts(poses: torch.Tensor) -> list[set[str]]:
     """``(N, 24, 3)`` axis-angle -> the concepts each pose shows (``captions.concepts`` on its joints)."""
-    from .captions import concepts
-    from .skeleton import forward_kinematics
+    from ..captions import concepts
+    from ..skeleton import forward_kinematics
 
     return concepts(forward_kinematics(torch.as_tensor(poses, dtype=torch.float32).reshape(-1, 24, 3)))
 
@@ -167,7 +167,7 @@ def concept_hits(teacher, bank, texts: list[str], expected: list[str]) -> list[d
     Returns one dict per text: ``text``, ``concept`` (expected), ``index`` (bank row), ``score`` (cosine),
     ``shown`` (sorted concepts of the retrieved pose), ``hit`` (bool).
     """
-    from .captions import CONCEPTS
+    from ..captions import CONCEPTS
 
     if len(texts) != len(expected):
         raise OohmgError(f"got {len(texts)} texts but {len(expected)} expected concepts")
@@ -231,8 +231,8 @@ def concept_accuracy(teacher, bank, texts_by_concept: dict[str, list[str]]) -> d
 def concept_chance(bank, concepts_wanted=None) -> dict[str, float]:
     """The share of bank poses showing each concept: the top-1 accuracy of a retrieval that ignores the
     text (a random bank pose)."""
-    from .captions import CONCEPTS, concept_matrix
-    from .skeleton import forward_kinematics
+    from ..captions import CONCEPTS, concept_matrix
+    from ..skeleton import forward_kinematics
 
     M = concept_matrix(forward_kinematics(bank.poses))
     share = dict(zip(CONCEPTS, M.mean(0).tolist()))
@@ -243,8 +243,8 @@ def caption_texts_by_concept(n_per_concept: int = 8, seed: int = 2024) -> dict[s
     """The captioner's own sentences about fresh poses: for each concept, jittered copies of its example
     pose (no yaw, no borrowed arms, seeds unlike training's) that show that concept *alone*, each captioned
     with one fact, so the sentence names the concept. In-distribution wording, unseen poses and seeds."""
-    from .captions import CONCEPTS, captions, concept_poses
-    from .skeleton import forward_kinematics
+    from ..captions import CONCEPTS, captions, concept_poses
+    from ..skeleton import forward_kinematics
 
     poses, labels = concept_poses(n_per_concept, np.random.default_rng(seed), mix_arms=0.0, yaw=False)
     joints = forward_kinematics(poses)

@@ -22,7 +22,7 @@ import time
 
 import torch
 
-from .errors import OohmgError
+from ..errors import OohmgError
 
 TEXT = "a person raising both arms above the head"
 TORCH_BATCH_FACTOR = 8
@@ -60,7 +60,7 @@ def run(n_poses: int = 32, repeats: int = 3, frames: int = 60, threads: int | No
     if threads:
         torch.set_num_threads(threads)
     torch.manual_seed(seed)
-    from . import data
+    from .. import data
     bank = data.pose_bank()
     g = torch.Generator().manual_seed(seed)
     idx = torch.randperm(len(bank), generator=g)[:n_poses]
@@ -81,19 +81,19 @@ def run(n_poses: int = 32, repeats: int = 3, frames: int = 60, threads: int | No
     state: dict = {}
 
     def render_stage():
-        from .render import Renderer
+        from ..render import Renderer
         for size in (64, 224):
             r = Renderer(image_size=size)
             s = _median_seconds(lambda: r.render(poses, progress=False), repeats)
             res[f"render_5views_{size}px_poses_per_s"] = n_poses / s
 
     def torch_render_stage():
-        from .render_torch import TorchRenderer
+        from ..render_torch import TorchRenderer
         r = TorchRenderer(image_size=64)
         res["render_5views_64px_torch_poses_per_s"] = batch / _median_seconds(lambda: r.render(many[:batch]), repeats)
 
     def teacher_stage():
-        from .teacher import load_teacher
+        from ..teacher import load_teacher
         t = state["teacher"] = load_teacher("mini")
         s = _median_seconds(lambda: t.original_pipeline(poses), repeats)
         res["original_pipeline_poses_per_s"] = n_poses / s
@@ -101,21 +101,21 @@ def run(n_poses: int = 32, repeats: int = 3, frames: int = 60, threads: int | No
         res["original_pipeline_torch_poses_per_s"] = batch / s
 
     def tpa_stage():
-        from .tpa import load_tpa
+        from ..tpa import load_tpa
         tpa = state["tpa"] = load_tpa()
         with torch.no_grad():  # the same axis-angle poses the pipeline renders; TPA converts them to 6D
             s = _median_seconds(lambda: tpa.encode_pose(many[:tpa_batch]), repeats)
         res["tpa_poses_per_s"] = tpa_batch / s
 
     def t2p_stage():
-        from .text2pose import load_text2pose
+        from ..text2pose import load_text2pose
         g = state["t2p"] = load_text2pose()
         texts = _fresh_texts()
         res["text_to_pose_ms"] = 1000 * _median_seconds(lambda: g.generate([next(texts)]), repeats)
 
     def vposer_stage():
         from .baselines import VPoserOptimize
-        from .prior import load_prior
+        from ..prior import load_prior
         opt = VPoserOptimize(state["tpa"], load_prior())
         texts = _fresh_texts()
         res["vposer_optimize_ms"] = 1000 * _median_seconds(lambda: opt.generate([next(texts)]), repeats)
@@ -128,8 +128,8 @@ def run(n_poses: int = 32, repeats: int = 3, frames: int = 60, threads: int | No
 
     def motion_stage():
         from .baselines import Interpolation
-        from .motion import load_motion_model
-        from .text2motion import text_to_motion
+        from ..motion import load_motion_model
+        from ..text2motion import text_to_motion
         model, g = load_motion_model(), state["t2p"].generate
         texts = _fresh_texts()
         res["text_to_motion_ms"] = 1000 * _median_seconds(

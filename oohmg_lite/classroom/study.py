@@ -38,7 +38,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from .errors import OohmgError
+from ..errors import OohmgError
 
 try:
     import fcntl  # POSIX; on Windows the file is appended without a lock
@@ -410,7 +410,7 @@ def score_table_markdown(table: StudyTable, digits: int = 2) -> str:
 def _item_image(q: StudyQuestion, method: str, dpi: int) -> bytes:
     """A static PNG of one result: the skeleton of a pose, or a filmstrip of a motion (``viz``)."""
     from . import viz
-    from .skeleton import forward_kinematics
+    from ..skeleton import forward_kinematics
 
     pose, trans = _item_pose(q.items[method])
     trans = None if trans is None else torch.as_tensor(trans, dtype=torch.float32)
@@ -595,11 +595,11 @@ STUDY_TEXTS = (
 def default_pose_methods(names: Sequence[str] = POSE_METHODS, optimize_steps: int = 300) -> dict:
     """``{name: generate(texts) -> (N, 24, 3)}`` for the pose methods named (see ``METHOD_LABELS``),
     built from the shipped assets (text-to-pose generator, TPA, prior, bank, teacher)."""
-    from . import baselines
-    from .prior import load_prior
-    from .teacher import load_bank, load_teacher
-    from .text2pose import load_text2pose
-    from .tpa import load_tpa
+    from ..eval import baselines
+    from ..prior import load_prior
+    from ..teacher import load_bank, load_teacher
+    from ..text2pose import load_text2pose
+    from ..tpa import load_tpa
 
     makers = {
         "oohmg": lambda: load_text2pose().generate,
@@ -616,8 +616,9 @@ def default_pose_methods(names: Sequence[str] = POSE_METHODS, optimize_steps: in
 def default_motion_methods(names: Sequence[str] = MOTION_METHODS) -> dict:
     """``{name: generate(texts, T) -> [Motion]}`` for the motion methods named (see ``METHOD_LABELS``).
     Every result is a ``text2motion.Motion`` (``pose (T, 24, 3)``, ``trans (T, 3)``, 20 fps)."""
-    from . import baselines, text2motion
-    from .teacher import load_bank, load_teacher
+    from ..eval import baselines
+    from .. import text2motion
+    from ..teacher import load_bank, load_teacher
 
     fps = 20.0
     matching = None
@@ -698,7 +699,7 @@ def build_study(texts: Sequence[str] | None = None, seed: int = 0, n_pose: int =
 def _as_motion(x):
     """A ``(pose, trans)`` pair (the baselines' and metrics' interface) -> a ``text2motion.Motion``."""
     if isinstance(x, (tuple, list)) and len(x) == 2:
-        from .text2motion import Motion
+        from ..text2motion import Motion
         return Motion(torch.as_tensor(x[0], dtype=torch.float32), torch.as_tensor(x[1], dtype=torch.float32), 20.0)
     return x
 

@@ -18,7 +18,7 @@ import math
 import torch
 import torch.nn.functional as F
 
-from .errors import OohmgError
+from ..errors import OohmgError
 
 FILES = ("texts/paraphrases.jsonl", "texts/paraphrases_heldout.jsonl")
 METHODS = ("matching", "wordless", "text", "vposer-optimize")
@@ -66,10 +66,10 @@ def paraphrase_report(methods=METHODS, files=FILES, seed: int = 0, progress=None
     "concepts_never_hit", "pipeline_score", "tpa_pipeline_cos"}, ...]}``; chance is the row
     ``"random prior pose"`` (a pose decoded from z ~ N(0, I) per text, ``seed``)."""
     from .methods import POSE_METHODS, pose_generator
-    from .prior import load_prior
-    from .skeleton import full_pose
-    from .teacher import load_teacher
-    from .tpa import load_tpa
+    from ..prior import load_prior
+    from ..skeleton import full_pose
+    from ..teacher import load_teacher
+    from ..tpa import load_tpa
     bad = [m for m in methods if m not in POSE_METHODS]
     if bad or not methods:
         raise OohmgError(f"unknown methods {bad or '(none)'}: use names from {', '.join(POSE_METHODS)}")

@@ -38,8 +38,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .assets import REPO_ROOT, atomic_write
-from .errors import OohmgError
+from ..assets import REPO_ROOT, atomic_write
+from ..errors import OohmgError
 
 EXPERIMENTS = ("lambda", "text-vs-random", "score-vs-tpa", "methods", "completion", "paraphrases")
 PARAPHRASES = REPO_ROOT / "tests" / "data" / "paraphrases.jsonl"
@@ -128,11 +128,11 @@ def unseen_texts(n: int | None = None) -> tuple[list[str], list[str]]:
 def training_captions(config=None, bank=None) -> list[str]:
     """The real texts of the "text" modes: automatic captions (``captions.captions``) of the first
     ``caption_poses`` bank poses, ``captions_per_pose`` seeds each (``text2pose.caption_texts``)."""
-    from .text2pose import caption_texts
+    from ..text2pose import caption_texts
 
     c = _config(config)
     if bank is None:
-        from .teacher import load_bank
+        from ..teacher import load_bank
         bank = load_bank()
     poses = bank.poses if c.caption_poses <= 0 else bank.poses[:c.caption_poses]
     return caption_texts(poses, c.captions_per_pose, c.seed)
@@ -160,7 +160,7 @@ def clear_cache() -> None:
 def generator_config(config=None, mode: str = "random", loss: str = "tpa", lambda_l2: float = 0.1,
                      steps: int | None = None):
     """The ``text2pose.Text2PoseConfig`` of one run: lite's architecture overridden by the experiment's sizes."""
-    from .text2pose import Text2PoseConfig
+    from ..text2pose import Text2PoseConfig
 
     c = _config(config)
     steps = c.steps if steps is None else int(steps)
@@ -178,8 +178,8 @@ def train_generator(config=None, mode: str = "random", loss: str = "tpa", lambda
     tpa: default the shipped one; texts: the text modes' training texts (default ``training_captions``).
     Returns the model (eval mode) with ``.report`` and ``.history``.
     """
-    from .text2pose import train_text2pose
-    from .tpa import load_tpa
+    from ..text2pose import train_text2pose
+    from ..tpa import load_tpa
 
     c = _config(config)
     cfg = generator_config(c, mode, loss, lambda_l2, steps)
@@ -205,14 +205,14 @@ def evaluate_poses(poses: torch.Tensor, text_feats: torch.Tensor, teacher=None, 
     ``concept_acc``, the fraction of poses that show their text's concept by the captioner's rules.
     """
     from . import metrics
-    from .captions import concepts as pose_concepts
-    from .skeleton import forward_kinematics
+    from ..captions import concepts as pose_concepts
+    from ..skeleton import forward_kinematics
 
     if teacher is None:
-        from .teacher import load_teacher
+        from ..teacher import load_teacher
         teacher = load_teacher()
     if prior is None:
-        from .prior import load_prior
+        from ..prior import load_prior
         prior = load_prior()
     s = metrics.teacher_score(None, poses, teacher, text_feats=text_feats)
     roll = torch.roll(torch.arange(len(poses)), 1)
@@ -231,7 +231,7 @@ def _rounded(row: dict, digits: int = 4) -> dict:
 
 
 def _encode(texts: list[str]) -> torch.Tensor:
-    from .tpa import load_tpa
+    from ..tpa import load_tpa
     return load_tpa().encode_text(list(texts)).float()
 
 
@@ -303,7 +303,7 @@ def text_vs_random(steps: int | None = None, seen: list[str] | None = None,
 def short_tpa(steps: int, config=None):
     """A TPA distilled for only ``steps`` steps (``tpa.train_tpa``: lite sizes, bank poses only, so nothing
     new is rendered), memoised; its held-out cosine to the pipeline is in ``.report["val_bank_cos"]``."""
-    from .tpa import TPAConfig, train_tpa
+    from ..tpa import TPAConfig, train_tpa
 
     c = _config(config)
     cfg = dataclasses.replace(TPAConfig.lite(), steps=int(steps), n_prior=0, n_perturbed=0, seed=c.seed,
@@ -325,7 +325,7 @@ def score_vs_tpa(steps: int | None = None, tpa_checkpoints=None, texts: list[str
     loss (``text_score`` / ``text_l_tpa``) and its shuffled floor, and the paper's numbers for the same
     rank of stage (1e4 / 1e5 / 1e6 iterations).
     """
-    from .tpa import TPA, load_tpa
+    from ..tpa import TPA, load_tpa
 
     c = _config(config)
     if tpa_checkpoints is None:
@@ -372,17 +372,17 @@ def methods_table(texts: list[str] | None = None, generator=None, config=None, s
     """
     from . import metrics
     from .baselines import Matching, Optimize, VPoserOptimize
-    from .prior import load_prior
-    from .teacher import load_bank, load_teacher
-    from .tpa import load_tpa
+    from ..prior import load_prior
+    from ..teacher import load_bank, load_teacher
+    from ..tpa import load_tpa
 
     c = _config(config)
     if texts is None:
         texts, _ = unseen_texts(c.n_texts)
     teacher, prior, tpa = load_teacher(), load_prior(), load_tpa()
     if generator is None:
-        from .assets import read_manifest
-        from .text2pose import T2P_ASSET, load_text2pose
+        from ..assets import read_manifest
+        from ..text2pose import T2P_ASSET, load_text2pose
         generator = (load_text2pose() if T2P_ASSET in read_manifest()["files"] and steps is None
                      else train_generator(c, "random", "tpa", 0.1, steps))
     cycle = {"tiny": metrics.CycleConfig(hidden=16, steps=5, batch_size=8)}.get(c.cycle) or \
@@ -439,8 +439,8 @@ def realism_stats(joints: list[torch.Tensor], fps: float = 20.0) -> dict:
 def heldout_clips(model=None) -> tuple[list[str], list[torch.Tensor]]:
     """The motion model's held-out clips (``config.val_clips``) and their mirrors, whole, at its fps:
     names and ``(T, 136)`` features."""
-    from . import data
-    from .motion import load_motion_model, to_features
+    from .. import data
+    from ..motion import load_motion_model, to_features
     model = model or load_motion_model()
     c = model.config
     names, feats = [], []
@@ -470,7 +470,7 @@ def completion_report(model=None, gaps=(5, 10, 20, 30)) -> dict:
     "cubic": ...}}, "clips": [...]}`` (``realism_stats`` of the world joints; the baselines interpolate the
     root channels too).
     """
-    from .motion import (_interpolate_keys, body_error, complete_long, feature_joints, frame_mask_to_features,
+    from ..motion import (_interpolate_keys, body_error, complete_long, feature_joints, frame_mask_to_features,
                          interpolate_known, load_motion_model)
     model = model or load_motion_model()
     fps = model.config.fps
@@ -506,8 +506,8 @@ def clip_root_speeds(still_m_s: float = 0.2) -> list[dict]:
     """What the motion data says about root motion (issue 10, section 2): per shipped clip, its length (s),
     the mean horizontal root speed (m/s), the fraction of frames slower than ``still_m_s`` and the net
     distance travelled (m). A model can learn "a held pose stays put" only from clips that hold still."""
-    from . import data
-    from .motion import VEL, to_features
+    from .. import data
+    from ..motion import VEL, to_features
     rows = []
     for name in data.list_clips():
         c = data.resample(data.load_clip(name), 20.0)
