@@ -37,6 +37,7 @@ from torch import nn
 from .assets import REPO_ROOT, atomic_write
 from .errors import OohmgError
 from .teacher import Bank, Teacher, load_bank
+from .train import resolve_device
 
 PREFIX = "hf:"
 # CLIP's defaults (OpenAI's training statistics; transformers' OPENAI_CLIP_MEAN / OPENAI_CLIP_STD)
@@ -160,14 +161,6 @@ class HFClipTeacher(nn.Module, Teacher):
         return _pooled(self.model.get_image_features(pixel_values=self.pixel_values(images))).float().cpu()
 
 
-def _device(device: str) -> torch.device:
-    if device == "auto":
-        if not torch.cuda.is_available():
-            return torch.device("cpu")
-        return torch.device(f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}")  # one GPU per torchrun rank
-    return torch.device(device)
-
-
 def resolve(spec: str, cache_dir: str | os.PathLike | None = None) -> Path:
     """``PATH_OR_NAME`` -> the local folder holding the model, or OohmgError saying where the kit looked.
 
@@ -236,7 +229,7 @@ def load_hf_clip(spec: str, device: str = "auto", cache_dir: str | os.PathLike |
     pp = folder / "preprocessor_config.json"
     preprocess = ClipPreprocess.from_config(_read_json(pp) if pp.is_file() else {},
                                             default_size=int(model.config.vision_config.image_size))
-    model.to(_device(device))
+    model.to(resolve_device(device, world=int(os.environ.get("WORLD_SIZE", 1))))  # one GPU per torchrun rank
     return HFClipTeacher(model, tokenizer, preprocess, name=PREFIX + spec, batch_size=batch_size)
 
 

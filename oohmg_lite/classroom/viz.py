@@ -37,7 +37,6 @@ RIGHT_COLOUR = "#d62f2f"     # the body's right side
 CENTRE_COLOUR = "#4a4a4a"    # spine, neck, head
 MANNEQUIN_COLOUR = "#%02x%02x%02x" % SKIN_RGB  # the mannequin's wood tone (body.SKIN_RGB)
 GROUND_COLOUR = "#9a9a9a"
-PAPER_AZIMUTHS = (120, 150, 180, 210, 240)  # the original pipeline's 5 cameras (paper, Sec. 3.1)
 
 # Bones (parent, child) grouped by the side of the child joint.
 BONES = [(PARENTS[j], j) for j in range(1, NUM_JOINTS)]
@@ -198,10 +197,8 @@ def cluster_vertices(verts: np.ndarray, cluster: np.ndarray) -> np.ndarray:
 def _load_default_body(body):
     if body is not None:
         return body
-    try:
-        from ..body import load_body
-    except ImportError as e:
-        raise OohmgError(f"drawing a mesh needs oohmg_lite.body ({e})") from None
+    from ..body import load_body
+
     return load_body()
 
 
@@ -427,10 +424,7 @@ def view_strip(images, azimuths=None, titles=None, panel_size: float = 1.8) -> F
         raise OohmgError(f"images must have shape (V, H, W, 3) or (N, V, H, W, 3), got {tuple(np.shape(images))}")
     n, v = im.shape[:2]
     if azimuths is None:
-        try:
-            from ..render import AZIMUTHS as azimuths
-        except ImportError:
-            azimuths = PAPER_AZIMUTHS
+        from ..render import AZIMUTHS as azimuths
         if len(azimuths) != v:
             azimuths = None
     if azimuths is not None and len(azimuths) != v:

@@ -38,11 +38,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..assets import REPO_ROOT, atomic_write
+from ..assets import atomic_write
 from ..errors import OohmgError
 
 EXPERIMENTS = ("lambda", "text-vs-random", "score-vs-tpa", "methods", "completion", "paraphrases")
-PARAPHRASES = REPO_ROOT / "tests" / "data" / "paraphrases.jsonl"
 
 # The supplementary's numbers (BABEL texts, real CLIP ViT; AMASS poses), for side-by-side tables.
 PAPER = {
@@ -115,11 +114,12 @@ def _config(config) -> ExperimentConfig:
 # Texts
 
 def unseen_texts(n: int | None = None) -> tuple[list[str], list[str]]:
-    """Free-form paraphrases the captioner never writes (``tests/data/paraphrases.jsonl``) and the concept
-    each one names: ``(texts, concepts)``; ``n`` of the 56, evenly spaced so every concept keeps a text."""
-    if not PARAPHRASES.exists():
-        raise OohmgError(f"{PARAPHRASES} is missing: the unseen texts ship with the repository's tests/data")
-    rows = [json.loads(line) for line in PARAPHRASES.read_text().splitlines() if line.strip()]
+    """Free-form paraphrases the captioner never writes (the shipped asset ``texts/paraphrases.jsonl``,
+    :func:`retrieval.load_paraphrases`) and the concept each one names: ``(texts, concepts)``; ``n`` of the
+    56, evenly spaced so every concept keeps a text."""
+    from .retrieval import load_paraphrases
+
+    rows = load_paraphrases()
     if n is not None and n < len(rows):
         rows = [rows[i] for i in np.linspace(0, len(rows) - 1, n).round().astype(int)]
     return [r["text"] for r in rows], [r["concept"] for r in rows]
