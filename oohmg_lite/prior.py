@@ -42,7 +42,7 @@ import torch.nn.functional as F
 from .errors import OohmgError
 from .rotations import (DEFAULT_6D, axis_angle_to_matrix, axis_angle_to_rotation_6d, matrix_to_axis_angle,
                         matrix_to_rotation_6d, rotation_6d_to_matrix)
-from .skeleton import NUM_BODY_JOINTS, forward_kinematics, full_pose
+from .skeleton import NUM_BODY_JOINTS, body_pose, forward_kinematics, full_pose
 
 PRIOR_ASSET = "prior/vposer_lite.pt"
 MADE_BY = "python -m oohmg_lite train prior --config lite"
@@ -215,7 +215,7 @@ def training_poses(seed: int = 0, n_concept: int = 200) -> dict[str, torch.Tenso
     rng = np.random.default_rng(seed)
     concept, _ = pose_sampling.concept_poses(n_concept, rng)
     limits = pose_sampling.random_pose_within_limits(rng, 20000)
-    return {name: axis_angle_to_matrix(torch.as_tensor(p, dtype=torch.float32).reshape(-1, 24, 3)[:, 1:22])
+    return {name: axis_angle_to_matrix(body_pose(torch.as_tensor(p, dtype=torch.float32).reshape(-1, 24, 3)))
             for name, p in (("mocap", data.pose_bank()), ("concept", concept), ("random", limits))}
 
 

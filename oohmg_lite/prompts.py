@@ -22,7 +22,7 @@ import torch
 from .errors import OohmgError
 from .skeleton import NUM_BODY_JOINTS, NUM_JOINTS, full_pose
 
-TextToPose = Callable[[list], torch.Tensor]
+PosesOfTexts = Callable[[list], torch.Tensor]  # what a prompt calls "generator": list[str] -> (N, 24, 3) poses
 SOURCES = ("text", "initial pose", "given")
 
 
@@ -128,7 +128,7 @@ def _as_pose(p, what: str = "pose") -> torch.Tensor:
     return p
 
 
-def _resolve(items: Sequence, generator: TextToPose | None) -> list[Key]:
+def _resolve(items: Sequence, generator: PosesOfTexts | None) -> list[Key]:
     """Texts -> :class:`Key` through one batched generator call; poses are kept as ``"given"``."""
     texts = [x for x in items if isinstance(x, str)]
     poses = iter(())
@@ -153,7 +153,7 @@ def _resolve(items: Sequence, generator: TextToPose | None) -> list[Key]:
 
 
 # ------------------------------------------------------------------------------------------- constructors
-def from_keys(keys: Sequence[tuple[int, object]], T: int = 60, generator: TextToPose | None = None,
+def from_keys(keys: Sequence[tuple[int, object]], T: int = 60, generator: PosesOfTexts | None = None,
               fps: float = 20.0) -> PosePrompt:
     """A prompt from ``[(frame, pose or text), ...]``; frames must be distinct and in ``[0, T)``."""
     if not isinstance(T, int) or T < 2:
@@ -169,14 +169,14 @@ def from_keys(keys: Sequence[tuple[int, object]], T: int = 60, generator: TextTo
     return PosePrompt(T, dict(zip(frames, resolved)), fps)
 
 
-def pose_prompt(pose_or_text, T: int = 60, generator: TextToPose | None = None, fps: float = 20.0) -> PosePrompt:
+def pose_prompt(pose_or_text, T: int = 60, generator: PosesOfTexts | None = None, fps: float = 20.0) -> PosePrompt:
     """The paper's default prompt: one pose (or a text's generated pose) in the middle, frame ``T // 2``."""
     if not isinstance(T, int) or T < 2:
         raise OohmgError(f"a prompt needs at least 2 frames, got T={T!r}")
     return from_keys([(T // 2, pose_or_text)], T, generator, fps)
 
 
-def fore_middle_post(fore, middle, post, T: int = 60, generator: TextToPose | None = None,
+def fore_middle_post(fore, middle, post, T: int = 60, generator: PosesOfTexts | None = None,
                      fps: float = 20.0) -> PosePrompt:
     """Three poses (or texts) steering the motion: fore at ``round(T / 6)``, middle at ``T // 2``, post at
     ``round(5 T / 6)`` (frames 10, 30, 50 of 60): evenly spread, a sixth of the clip from each end so

@@ -39,6 +39,7 @@ from .body import SKIN_RGB, Body, load_body
 from .errors import OohmgError
 
 AZIMUTHS = (120.0, 150.0, 180.0, 210.0, 240.0)
+NUM_VIEWS = len(AZIMUTHS)
 ELEVATION_DEG = 10.0
 CAMERA_DISTANCE = 3.0   # metres from the look-at point
 FRAME_HEIGHT = 2.3      # metres framed vertically at the look-at point
@@ -439,7 +440,7 @@ def render_cached(poses: torch.Tensor, image_size: int, cache_dir,
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".partial.npy")
     renderer = Renderer(image_size)
-    shape = (len(poses), 5, image_size, image_size, 3)
+    shape = (len(poses), NUM_VIEWS, image_size, image_size, 3)
     out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.uint8, shape=shape)
     with tqdm(total=len(poses), desc=f"rendering {len(poses)} poses x 5 views at {image_size}px",
               unit="pose") as bar:

@@ -41,7 +41,6 @@ from tqdm.auto import tqdm
 from .errors import OohmgError
 
 MAX_TEXT_CHARS = 1000
-NUM_VIEWS = 5
 CHECKPOINT = "teacher/mini.pt"
 BANK = "bank/bank.npz"
 _PROGRESS_MIN = 2048  # batches at least this long get a progress bar

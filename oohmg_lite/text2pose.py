@@ -44,7 +44,7 @@ from .assets import REPO_ROOT, atomic_save
 from .errors import OohmgError
 from . import train
 from .nets import ResNetMLP
-from .skeleton import full_pose
+from .skeleton import body_pose, full_pose
 
 T2P_ASSET = "text2pose/t2p_wordless_lite.pt"
 MADE_BY = "python -m oohmg_lite train text2pose --config lite"
@@ -432,7 +432,7 @@ def evaluate_generator(model: TextToPose, prompts: dict[str, str] | None = None,
     out = {"concept_acc": round(len(hits) / len(names), 4), "concept_hits": hits,
            "tpa_score": round(float((pf * f).sum(-1).mean()), 4),
            "tpa_score_shuffled": round(float((pf * f[roll]).sum(-1).mean()), 4),
-           "in_distrib_m": round(float(model.prior.reconstruction_error(poses[:, 1:22]).mean()), 4)}
+           "in_distrib_m": round(float(model.prior.reconstruction_error(body_pose(poses)).mean()), 4)}
     if pipeline:
         cf = model.tpa.teacher.original_pipeline(poses)
         out["clip_score"] = round(float((cf * f).sum(-1).mean()), 4)
