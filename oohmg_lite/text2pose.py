@@ -414,8 +414,8 @@ def evaluate_generator(model: TextToPose, prompts: dict[str, str] | None = None,
     - ``concept_acc``: the fraction of prompts whose generated pose shows its concept by the captioner's
       geometric rules (``captions.concepts``); ``concept_hits`` lists which.
     - ``tpa_score``: mean cos(TPA(pose), text) of matched pairs; ``tpa_score_shuffled``: of mismatched.
-    - ``in_distrib_m``: the prior's reconstruction error of the generated poses (metres).
-    - with ``pipeline``: ``clip_score`` / ``clip_score_shuffled``, the same through the original pipeline
+    - ``in_distrib``: the prior's reconstruction error of the generated poses (metres).
+    - with ``pipeline``: ``teacher_score`` / ``teacher_score_shuffled``, the same through the original pipeline
       (renders; ~25 poses/s).
     """
     from .captions import concepts
@@ -432,11 +432,11 @@ def evaluate_generator(model: TextToPose, prompts: dict[str, str] | None = None,
     out = {"concept_acc": round(len(hits) / len(names), 4), "concept_hits": hits,
            "tpa_score": round(float((pf * f).sum(-1).mean()), 4),
            "tpa_score_shuffled": round(float((pf * f[roll]).sum(-1).mean()), 4),
-           "in_distrib_m": round(float(model.prior.reconstruction_error(body_pose(poses)).mean()), 4)}
+           "in_distrib": round(float(model.prior.reconstruction_error(body_pose(poses)).mean()), 4)}
     if pipeline:
         cf = model.tpa.teacher.original_pipeline(poses)
-        out["clip_score"] = round(float((cf * f).sum(-1).mean()), 4)
-        out["clip_score_shuffled"] = round(float((cf * f[roll]).sum(-1).mean()), 4)
+        out["teacher_score"] = round(float((cf * f).sum(-1).mean()), 4)
+        out["teacher_score_shuffled"] = round(float((cf * f[roll]).sum(-1).mean()), 4)
     return out
 
 

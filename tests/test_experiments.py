@@ -43,7 +43,7 @@ def test_lambda_table_rows_are_plain_and_deterministic():
     assert [r["lambda_l2"] for r in rows] == [0.0, 0.1]
     for r in rows:
         assert all(isinstance(v, (int, float, str)) for v in r.values())
-        assert -1 <= r["teacher_score"] <= 1 and r["in_distrib_m"] >= 0
+        assert -1 <= r["teacher_score"] <= 1 and r["in_distrib"] >= 0
         assert {"top1", "top5", "top10"} <= set(r)
     assert rows[1]["paper_clip_score"] == 0.2694 and rows[0]["paper_top50"] == 0.7224
     json.dumps(rows)
@@ -88,10 +88,10 @@ def test_methods_table_has_every_method_and_metric():
     rows = ex.methods_table(config=Q, steps=4)
     assert [r["method"] for r in rows] == ["Ours (Random+L_TPA)", "Matching", "Optimize", "VPoserOptimize"]
     for r in rows:
-        assert {"clip_score", "in_distrib", "cycle_loss", "cycle_floor", "top1", "ms_per_pose"} <= set(r)
+        assert {"teacher_score", "in_distrib", "cycle_loss", "cycle_floor", "top1", "ms_per_pose"} <= set(r)
         assert r["ms_per_pose"] > 0
     # Matching retrieves by the very pipeline features the score uses: it cannot be beaten at it by much
-    assert rows[1]["clip_score"] >= max(r["clip_score"] for r in rows) - 0.05
+    assert rows[1]["teacher_score"] >= max(r["teacher_score"] for r in rows) - 0.05
 
 
 def test_markdown_table():

@@ -231,11 +231,11 @@ def test_pose_metrics_table_orders_methods_and_times_them():
                                  cycle=M.CycleConfig.quick(), ks=(1, 5))
     assert set(table) == {"matched", "constant"}
     m, c = table["matched"], table["constant"]
-    assert m["clip_score"] > c["clip_score"] + 0.1
+    assert m["teacher_score"] > c["teacher_score"] + 0.1
     assert c["top1"] == pytest.approx(1 / 40) and c["top5"] == pytest.approx(5 / 40)
     assert m["top5"] > c["top5"]
     assert m["ms_per_pose"] > 0 and {"cycle_loss", "cycle_floor"} <= set(m)
-    assert float((tf @ teacher.original_pipeline(matched(texts)).T).diagonal().mean()) == pytest.approx(m["clip_score"], abs=1e-5)
+    assert float((tf @ teacher.original_pipeline(matched(texts)).T).diagonal().mean()) == pytest.approx(m["teacher_score"], abs=1e-5)
 
 
 def test_kp_table_ranks_a_copying_method_first():

@@ -200,7 +200,7 @@ def evaluate_poses(poses: torch.Tensor, text_feats: torch.Tensor, teacher=None, 
 
     ``teacher_score``: mean cos(text, rendered pipeline feature of its pose) (the paper's CLIP score);
     ``teacher_score_shuffled``: the same against the next text's pose (what a pose unrelated to its text
-    gets: the score's floor on this set); ``in_distrib_m``: the prior's reconstruction error (metres);
+    gets: the score's floor on this set); ``in_distrib``: the prior's reconstruction error (metres);
     ``top{K}``: CLIP-R-precision among the N poses (chance K / N); with ``concepts`` (one per text):
     ``concept_acc``, the fraction of poses that show their text's concept by the captioner's rules.
     """
@@ -218,7 +218,7 @@ def evaluate_poses(poses: torch.Tensor, text_feats: torch.Tensor, teacher=None, 
     roll = torch.roll(torch.arange(len(poses)), 1)
     out = {"teacher_score": s.mean,
            "teacher_score_shuffled": float((s.text_feats * s.pose_feats[roll]).sum(-1).mean()),
-           "in_distrib_m": metrics.in_distrib(poses, prior)}
+           "in_distrib": metrics.in_distrib(poses, prior)}
     out.update(metrics.topk_r_precision(s.text_feats, s.pose_feats, ks))
     if concepts is not None:
         found = pose_concepts(forward_kinematics(poses))
@@ -292,7 +292,7 @@ def text_vs_random(steps: int | None = None, seen: list[str] | None = None,
             row[f"{name}_teacher_score"] = m["teacher_score"]
             row[f"{name}_shuffled"] = m["teacher_score_shuffled"]
             row[f"{name}_top{k}"] = m[f"top{k}"]
-            row[f"{name}_in_distrib_m"] = m["in_distrib_m"]
+            row[f"{name}_in_distrib"] = m["in_distrib"]
             if "concept_acc" in m:
                 row[f"{name}_concept_acc"] = m["concept_acc"]
         row["train_texts"] = model.report["texts"]
@@ -366,7 +366,7 @@ def methods_table(texts: list[str] | None = None, generator=None, config=None, s
     """The generator against the baselines on every text-to-pose metric (``metrics.pose_metrics_table``).
 
     generator: a ``text2pose.TextToPose`` (default: the shipped wordless one when it is in the manifest,
-    else a :func:`train_generator` run). A row per method: ``method``, ``clip_score`` (the teacher score,
+    else a :func:`train_generator` run). A row per method: ``method``, ``teacher_score`` (the teacher score,
     rendered), ``in_distrib``, ``cycle_loss`` (held-out, ``metrics.cycle_loss``) and its ``cycle_floor``,
     ``top{K}``, ``ms_per_pose`` (generation alone, text encoding included, all N texts in one batch).
     """
@@ -470,8 +470,8 @@ def completion_report(model=None, gaps=(5, 10, 20, 30)) -> dict:
     "cubic": ...}}, "clips": [...]}`` (``realism_stats`` of the world joints; the baselines interpolate the
     root channels too).
     """
-    from ..motion import (_interpolate_keys, body_error, complete_long, feature_joints, frame_mask_to_features,
-                         interpolate_known, load_motion_model)
+    from ..motion import (body_error, complete_long, feature_joints, frame_mask_to_features,
+                         interpolate_known, lerp_feature_keys, load_motion_model)
     model = model or load_motion_model()
     fps = model.config.fps
     names, clips = heldout_clips(model)
@@ -485,7 +485,7 @@ def completion_report(model=None, gaps=(5, 10, 20, 30)) -> dict:
             fm = torch.zeros(T, dtype=torch.bool)
             fm[keys] = True
             made = {"model": complete_long(model, f[None], frame_mask_to_features(fm[None]))[0],
-                    "interpolation": _interpolate_keys(f, keys),
+                    "interpolation": lerp_feature_keys(f, keys),
                     "cubic": interpolate_known(f[None], fm[None, :, None].expand(1, T, f.shape[-1]), cubic=True)[0][0]}
             for k, pred in made.items():
                 e = body_error(pred, f)

@@ -23,6 +23,13 @@ Text-to-motion (a motion is ``pose (T, 24, 3)`` with ``trans (T, 3)``, or just t
 
 :func:`pose_metrics_table` / :func:`motion_metrics_table` / :func:`kp_table` run several methods through
 all of them and time each (milliseconds per pose / per motion), for the notebooks.
+
+Keys of the records, one word each across the kit (``metrics``, ``experiments``, ``text2pose.evaluate``):
+``teacher_score`` (the paper's "CLIP score", measured with whichever teacher is loaded, so not always
+CLIP; ``paper_clip_score`` is the paper's own number), ``in_distrib`` (metres for poses), ``top{K}`` (the
+paper's TopK of generated poses among the texts). ``R@K`` (``train.recall_at``) is a different measurement:
+retrieval between two sets of features (the teacher's report, TPA against the pipeline), so it keeps its
+own name.
 """
 from __future__ import annotations
 
@@ -443,11 +450,11 @@ def _timed(fn, *args):
 
 def pose_metrics(poses, texts, teacher, prior=None, text_feats: torch.Tensor | None = None,
                  ks: Sequence[int] = DEFAULT_KS, cycle: CycleConfig | None | bool = None) -> dict:
-    """Every text-to-pose metric of ``poses (N, 24, 3)`` generated for ``texts``: ``clip_score``,
+    """Every text-to-pose metric of ``poses (N, 24, 3)`` generated for ``texts``: ``teacher_score``,
     ``in_distrib`` (with a prior), ``cycle_loss`` / ``cycle_floor`` (unless ``cycle=False``; default
     ``CycleConfig.lite()``), ``top{K}``. Renders each pose once (the original pipeline)."""
     s = teacher_score(texts, poses, teacher, text_feats)
-    out = {"clip_score": s.mean}
+    out = {"teacher_score": s.mean}
     if prior is not None:
         out["in_distrib"] = in_distrib(poses, prior)
     if cycle is not False:
