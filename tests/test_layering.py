@@ -6,6 +6,7 @@ Method modules sit flat in ``oohmg_lite/``; ``oohmg_lite.eval`` (metrics, baseli
 cannot hide a layering slip.
 """
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -68,3 +69,11 @@ def test_old_flat_names_still_import():
     assert baselines.Matching is Matching and viz.__name__ == "oohmg_lite.classroom.viz"
     with pytest.raises(AttributeError):
         oohmg_lite.no_such_module  # noqa: B018
+
+
+def test_readme_layout_names_every_module():
+    readme = (PKG.parent / "README.md").read_text()
+    layout = readme.split("## Layout", 1)[1].split("\n## ", 1)[0]
+    modules = {p.stem for p in PKG.rglob("*.py") if p.stem not in {"__init__", "__main__"}}
+    missing = sorted(m for m in modules if not re.search(rf"\b{m}\b", layout))
+    assert not missing, f"README's Layout section does not name {missing}"
