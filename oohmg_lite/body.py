@@ -47,10 +47,7 @@ class BodyOutput(NamedTuple):
 def _check_pose(pose, trans):
     if not isinstance(pose, torch.Tensor):
         raise OohmgError(f"pose must be a torch.Tensor of shape (..., 24, 3), got {type(pose).__name__}")
-    if pose.shape[-2:] != (skeleton.NUM_JOINTS, 3):
-        raise OohmgError(f"pose must have shape (..., 24, 3) axis-angle, got {tuple(pose.shape)}")
-    if not torch.isfinite(pose).all():
-        raise OohmgError("pose contains NaN or infinite values")
+    skeleton.check_poses(pose, "pose", lead="...")
     if trans is not None:
         if not isinstance(trans, torch.Tensor):
             trans = torch.as_tensor(trans, dtype=pose.dtype)

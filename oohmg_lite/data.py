@@ -24,7 +24,7 @@ import torch
 from .assets import asset_path
 from .errors import OohmgError
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, slerp_matrix
-from .skeleton import NUM_JOINTS, PELVIS_HEIGHT, forward_kinematics, mirror_pose
+from .skeleton import NUM_JOINTS, PELVIS_HEIGHT, check_poses, forward_kinematics, mirror_pose
 
 MOTIONS_ASSET = "motions/deepmimic_smpl.npz"
 
@@ -40,9 +40,9 @@ class Clip:
     trans: torch.Tensor
 
     def __post_init__(self):
-        if not (isinstance(self.pose, torch.Tensor) and self.pose.dim() == 3 and self.pose.shape[1:] == (NUM_JOINTS, 3)):
-            raise OohmgError(f"clip {self.name!r}: pose must be a (T, 24, 3) tensor, got "
-                             f"{tuple(getattr(self.pose, 'shape', ())) or type(self.pose).__name__}")
+        if not isinstance(self.pose, torch.Tensor):
+            raise OohmgError(f"clip {self.name!r}: pose must be a (T, 24, 3) tensor, got {type(self.pose).__name__}")
+        check_poses(self.pose, f"clip {self.name!r}: pose", lead="T")
         if not (isinstance(self.trans, torch.Tensor) and self.trans.shape == (self.pose.shape[0], 3)):
             raise OohmgError(f"clip {self.name!r}: trans must be a ({self.pose.shape[0]}, 3) tensor, got "
                              f"{tuple(getattr(self.trans, 'shape', ())) or type(self.trans).__name__}")

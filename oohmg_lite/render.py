@@ -37,6 +37,7 @@ import torch
 
 from .body import SKIN_RGB, Body, load_body
 from .errors import OohmgError
+from .skeleton import check_poses
 
 AZIMUTHS = (120.0, 150.0, 180.0, 210.0, 240.0)
 NUM_VIEWS = len(AZIMUTHS)
@@ -220,23 +221,11 @@ def _pose_matrix(R: np.ndarray, position: np.ndarray) -> np.ndarray:
 
 
 def _as_poses(poses, name: str = "poses") -> tuple[torch.Tensor, bool]:
-    if isinstance(poses, np.ndarray) or isinstance(poses, (list, tuple)):
-        try:
-            poses = torch.as_tensor(np.asarray(poses, dtype=np.float32))
-        except (TypeError, ValueError) as e:
-            raise OohmgError(f"{name} must be numeric, (N, 24, 3) axis-angle: {e}") from None
-    if not isinstance(poses, torch.Tensor):
-        raise OohmgError(f"{name} must be a torch tensor or numpy array, got {type(poses).__name__}")
+    if isinstance(poses, np.ndarray):
+        poses = poses.astype(np.float32, copy=False)
+    poses = check_poses(poses, name, lead="N?")
     single = poses.dim() == 2
-    if single:
-        poses = poses[None]
-    if poses.dim() != 3 or poses.shape[1:] != (24, 3):
-        raise OohmgError(f"{name} must have shape (N, 24, 3) or (24, 3) axis-angle, got {tuple(poses.shape)}"
-                         + (" (21 body joints? use skeleton.full_pose)" if poses.shape[-2:] == (21, 3) else ""))
-    poses = poses.detach().float().cpu()
-    if not torch.isfinite(poses).all():
-        raise OohmgError(f"{name} contain NaN or infinite values")
-    return poses, single
+    return (poses[None] if single else poses).detach().float().cpu(), single
 
 
 class Renderer:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import torch
 
+from .errors import OohmgError
 from .rotations import axis_angle_to_matrix
 
 JOINT_NAMES = [
@@ -128,3 +129,26 @@ def root_relative_joints(poses: torch.Tensor) -> torch.Tensor:
     body = poses.clone()
     body[..., 0, :] = 0
     return forward_kinematics(body)
+
+
+def check_poses(poses, name: str = "poses", lead: str = "N") -> torch.Tensor:
+    """The kit's one check of axis-angle poses from a caller: a tensor, array or nested list -> a floating
+    tensor of shape ``(lead, 24, 3)`` (same device, gradients kept), or an ``OohmgError`` that names the
+    problem. ``lead``: ``"N"`` or ``"T"`` (one leading axis, at least 1 long), ``"N?"`` (``(N, 24, 3)`` or one
+    ``(24, 3)`` pose), ``""`` (one pose), ``"..."`` (any leading axes)."""
+    want = {"": "(24, 3)", "N?": "(N, 24, 3) or (24, 3)", "...": "(..., 24, 3)"}.get(lead, f"({lead}, 24, 3)")
+    if not isinstance(poses, torch.Tensor):
+        try:
+            poses = torch.as_tensor(poses, dtype=torch.float32)
+        except (TypeError, ValueError, RuntimeError):
+            raise OohmgError(f"{name} must be a numeric {want} axis-angle tensor, got {type(poses).__name__}") from None
+    dims = {"": (2,), "N?": (2, 3), "...": None}.get(lead, (3,))
+    if (poses.shape[-2:] != (NUM_JOINTS, 3) or (dims is not None and poses.dim() not in dims)
+            or (poses.dim() == 3 and dims != (2,) and poses.shape[0] == 0)):
+        hint = " (21 body joints? use skeleton.full_pose)" if poses.shape[-2:] == (NUM_BODY_JOINTS, 3) else ""
+        raise OohmgError(f"{name} must have shape {want} axis-angle, got {tuple(poses.shape)}{hint}")
+    if not poses.dtype.is_floating_point:
+        poses = poses.float()
+    if not torch.isfinite(poses).all():
+        raise OohmgError(f"{name} contain NaN or infinite values")
+    return poses

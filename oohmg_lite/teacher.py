@@ -136,9 +136,9 @@ class Teacher:
         ``"torch"`` (``render_torch.py``: the mannequin ray-cast in torch, batched, many times faster; its
         features agree with pyrender's at cosine >= 0.98, ``tests/test_render_torch.py``). batch_size:
         poses per render call (default 64 for pyrender, 256 for torch)."""
-        poses = torch.as_tensor(poses, dtype=torch.float32)
-        if poses.ndim != 3 or poses.shape[1:] != (24, 3):
-            raise OohmgError(f"poses must have shape (N, 24, 3), got {tuple(poses.shape)}")
+        from .skeleton import check_poses
+
+        poses = check_poses(poses).float()
         batch_size = batch_size or (256 if renderer == "torch" else 64)
         draw = _renderer(self.image_size, renderer)
         out = [self.encode_images(draw.render(poses[s:s + batch_size]))

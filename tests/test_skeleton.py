@@ -1,5 +1,6 @@
 import math
 
+import pytest
 import torch
 
 from oohmg_lite import skeleton as sk
@@ -83,3 +84,19 @@ def test_bad_input():
     bad[3, 1] = float("nan")
     with pytest.raises(ValueError, match="NaN"):
         sk.forward_kinematics(bad)
+
+
+def test_check_poses_is_the_one_pose_check():
+    from oohmg_lite.errors import OohmgError
+    from oohmg_lite.skeleton import check_poses
+    assert check_poses([[[0.0] * 3] * 24]).shape == (1, 24, 3)                 # lists become float tensors
+    assert check_poses(torch.zeros(2, 24, 3, dtype=torch.int64)).dtype == torch.float32
+    assert check_poses(torch.zeros(24, 3), lead="N?").shape == (24, 3)
+    assert check_poses(torch.zeros(4, 5, 24, 3), lead="...").shape == (4, 5, 24, 3)
+    x = torch.zeros(3, 24, 3, requires_grad=True)
+    assert check_poses(x) is x                                                     # no copy, gradients kept
+    for bad, lead, msg in [(torch.zeros(0, 24, 3), "N", r"\(N, 24, 3\)"), (torch.zeros(24, 3), "T", r"\(T, 24, 3\)"),
+                           (torch.zeros(2, 21, 3), "N", "full_pose"), (torch.zeros(2, 24, 3), "", r"\(24, 3\)"),
+                           (torch.full((1, 24, 3), float("nan")), "N", "NaN"), ("a pose", "N", "numeric")]:
+        with pytest.raises(OohmgError, match=msg):
+            check_poses(bad, lead=lead)

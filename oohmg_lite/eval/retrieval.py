@@ -31,7 +31,7 @@ import torch.nn.functional as F
 
 from ..assets import asset_path, read_manifest
 from ..errors import OohmgError
-from ..skeleton import NUM_JOINTS
+from ..skeleton import check_poses
 from ..train import recall_at
 
 # The hand-written paraphrases: a shipped asset (hash-checked), which tests/data/paraphrases.jsonl links to.
@@ -83,17 +83,8 @@ def heldout_set(config="lite") -> tuple[torch.Tensor, list[str], np.ndarray]:
 
 
 def _poses(poses, what: str = "poses") -> torch.Tensor:
-    """``(N, 24, 3)`` axis-angle -> float32 tensor, or OohmgError."""
-    if not isinstance(poses, torch.Tensor):
-        try:
-            poses = torch.as_tensor(poses, dtype=torch.float32)
-        except (TypeError, ValueError, RuntimeError):
-            raise OohmgError(f"{what} must be a (N, 24, 3) axis-angle tensor, got {type(poses).__name__}") from None
-    if poses.dim() != 3 or poses.shape[1:] != (NUM_JOINTS, 3) or poses.shape[0] == 0:
-        raise OohmgError(f"{what} must have shape (N, 24, 3) with N >= 1, got {tuple(poses.shape)}")
-    if not torch.isfinite(poses).all():
-        raise OohmgError(f"{what} contain NaN or infinite values")
-    return poses.detach().float().cpu()
+    """``(N, 24, 3)`` axis-angle -> float32 CPU tensor, or OohmgError (``skeleton.check_poses``)."""
+    return check_poses(poses, what).detach().float().cpu()
 
 
 @torch.no_grad()
