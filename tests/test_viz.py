@@ -258,3 +258,88 @@ def test_left_tint_colours_the_left_limbs_only():
     assert tinted[side == "left", 2].mean() > tinted[side == "right", 2].mean() + 0.1
     fig = viz.pose_grid(poses=torch.zeros(1, 24, 3), mesh=True, left_tint=True)
     assert len(fig.axes) == 1
+
+
+def _squat_and_kick():
+    """A squat with the arms forward and a front kick: poses whose shape is mostly in depth (z)."""
+    p = torch.zeros(2, 24, 3)
+    for hip, knee in (("left_hip", "left_knee"), ("right_hip", "right_knee")):
+        p[0, JOINT_INDEX[hip], 0], p[0, JOINT_INDEX[knee], 0] = -1.6, 2.0
+    p[0, JOINT_INDEX["left_shoulder"], 1], p[0, JOINT_INDEX["right_shoulder"], 1] = -1.57, 1.57  # arms straight ahead
+    p[1, JOINT_INDEX["right_hip"], 0] = -1.5                                   # right leg kicked forward
+    p[1, JOINT_INDEX["left_shoulder"], 2], p[1, JOINT_INDEX["right_shoulder"], 2] = -1.3, 1.3
+    return p
+
+
+def _x_extent(ax):
+    """Horizontal extent (m) of everything a panel's bones span (NaN breaks ignored)."""
+    xs = np.concatenate([ln.get_xdata() for ln in ax.lines if len(ln.get_xdata()) > 2])
+    return float(np.nanmax(xs) - np.nanmin(xs))
+
+
+def test_pose_grid_views_front_and_side():
+    p = torch.cat([torch.zeros(1, 24, 3), _squat_and_kick()])                   # rest, squat, kick
+    j = forward_kinematics(p).numpy()
+    fig = viz.pose_grid(j, titles=["rest", "squat", "kick"], views=("front", "side"), ncols=3,
+                        title="front and side")
+    axes = fig.axes
+    assert len(axes) == 6                                                        # 3 poses x 2 views
+    assert [a.get_title() for a in axes] == ["rest", "", "squat", "", "kick", ""]
+    assert [a.texts[0].get_text() for a in axes] == ["front", "side"] * 3
+    assert fig._suptitle.get_text() == "front and side"
+    # the legend once, for the figure, not in a panel
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == ["left", "right"]
+    assert all(a.get_legend() is None for a in axes)
+    # one scale: every panel spans the same width and height in metres
+    spans = {(round(np.ptp(a.get_xlim()), 9), round(np.ptp(a.get_ylim()), 9)) for a in axes}
+    assert len(spans) == 1
+    front, side = axes[0::2], axes[1::2]
+    # the T-pose is wide from the front (arm span ~1.6 m) and thin from the side (< 0.4 m) ...
+    assert _x_extent(front[0]) > 1.4 and _x_extent(side[0]) < 0.4
+    # ... and the squat (knees and arms forward) and the kick (leg forward) are the other way round
+    for f, s in zip(front[1:], side[1:]):
+        assert _x_extent(s) > _x_extent(f) + 0.1  # measured: squat 0.61 vs 0.48 m, kick 0.93 vs 0.68 m
+    # side view: the kicked right foot is towards the picture's right (the body faces right), ahead of the pelvis
+    kick_side = viz.project(j[2], "side")
+    assert kick_side[JOINT_INDEX["right_ankle"], 0] > kick_side[JOINT_INDEX["pelvis"], 0] + 0.6
+    # and each limb stays inside its panel (framed on the middle of the pose, not its mean)
+    for a, pose in zip(side, j):
+        q = viz.project(pose, "side")
+        assert a.get_xlim()[0] < q[:, 0].min() and q[:, 0].max() < a.get_xlim()[1]
+
+
+def test_pose_grid_views_mesh_tint_and_layout():
+    p = _squat_and_kick()
+    fig = viz.pose_grid(poses=p, mesh=True, left_tint=True, views=("front", "side", "3d"), ncols=1,
+                        max_faces=800)
+    assert len(fig.axes) == 6 and [a.name == "3d" for a in fig.axes] == [False, False, True] * 2
+    assert all(a.get_title() == "" for a in fig.axes)                           # no titles given
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == ["body's left (tinted)"]
+    assert np.allclose(fig.legends[0].legend_handles[0].get_facecolor()[:3], viz.tint_colour())
+    # rows in order: pose 0 front, side, 3d, then pose 1 (one column)
+    tops = [a.get_position().y1 for a in fig.axes]
+    assert tops == sorted(tops, reverse=True)
+    # without views, the figure is the one-view grid it always was (one panel per pose, legend in panel 0)
+    one = viz.pose_grid(forward_kinematics(p).numpy(), titles=["a", "b"])
+    assert len(one.axes) == 2 and one.axes[0].get_legend() is not None and not one.legends
+    with pytest.raises(OohmgError, match="view must be one of"):
+        viz.pose_grid(forward_kinematics(p).numpy(), views=("front", "back"))
+    with pytest.raises(OohmgError, match="at least one view"):
+        viz.pose_grid(forward_kinematics(p).numpy(), views=())
+    with pytest.raises(OohmgError, match="2 poses"):
+        viz.pose_grid(forward_kinematics(p).numpy(), views=("front",), titles=["x"])
+
+
+def test_titles_and_axis_labels():
+    j = forward_kinematics(_walk(10)[0], _walk(10)[1]).numpy()
+    fig = viz.motion_filmstrip(j, n=4, fps=10, title="a walk")
+    assert fig._suptitle.get_text() == "a walk"
+    # the panels keep their own titles below the strip's title
+    assert fig.axes[0].get_position().y1 < fig._suptitle.get_position()[1]
+    imgs = np.zeros((5, 8, 8, 3), np.uint8)
+    assert viz.view_strip(imgs, title="five views")._suptitle.get_text() == "five views"
+    assert viz.view_strip(imgs)._suptitle is None
+    h = viz.heatmap(np.eye(2), xlabel="poses", ylabel="texts")
+    assert (h.axes[0].get_xlabel(), h.axes[0].get_ylabel()) == ("poses", "texts")
+    g = viz.pose_grid(j[:2], title="two frames")
+    assert g._suptitle.get_text() == "two frames" and g.get_figheight() == pytest.approx(2.4 + 0.3)

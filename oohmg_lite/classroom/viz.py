@@ -166,6 +166,15 @@ def decimate(body, max_faces: int = 2000):
     return result
 
 
+def _rgb(hex_colour: str) -> np.ndarray:
+    return np.array([int(hex_colour[i:i + 2], 16) / 255 for i in (1, 3, 5)])
+
+
+def tint_colour(strength: float = 0.5) -> tuple:
+    """The RGB of a left part of the mannequin after ``tint_left`` (before shading), for a legend."""
+    return tuple((1 - strength) * np.array(SKIN_RGB, np.float64) / 255 + strength * _rgb(LEFT_COLOUR))
+
+
 def tint_left(body, cluster: np.ndarray, colours, strength: float = 0.5) -> np.ndarray:
     """``(C, 3)`` cluster colours (``decimate``'s; ``None``: the mannequin's tone) with every part that follows
     a joint of the body's **left** side blended towards ``LEFT_COLOUR`` by ``strength``, so that left and right
@@ -180,9 +189,8 @@ def tint_left(body, cluster: np.ndarray, colours, strength: float = 0.5) -> np.n
     left_joint = np.array([s == "left" for s in SIDE])
     share = np.bincount(cluster, weights=left_joint[np.asarray(part, dtype=np.int64)].astype(np.float64),
                         minlength=n) / np.bincount(cluster, minlength=n)
-    blue = np.array([int(LEFT_COLOUR[i:i + 2], 16) / 255 for i in (1, 3, 5)])
     mask = share > 0.5
-    base[mask] = (1 - strength) * base[mask] + strength * blue
+    base[mask] = (1 - strength) * base[mask] + strength * _rgb(LEFT_COLOUR)
     return base
 
 
@@ -359,39 +367,38 @@ def _draw_ground(ax, view: str, ground: float, centre=(0.0, 0.0, 0.0), half: flo
 
 def pose_grid(joints=None, titles=None, ncols: int | None = None, view: str = "front", mesh: bool = False,
               *, poses=None, trans=None, body=None, skeleton: bool | None = None, max_faces: int = 2000,
-              panel_size: float = 2.4, legend: bool = True, left_tint: bool = False) -> Figure:
+              panel_size: float = 2.4, legend: bool = True, left_tint: bool = False, views=None,
+              title: str | None = None) -> Figure:
     """A grid of poses, one per panel, all at the same scale.
 
     joints: ``(N, 24, 3)`` or a list of ``(24, 3)``; or give ``poses`` ``(N, 24, 3)`` axis-angle (and
     ``trans`` ``(N, 3)``) to pose the body. ``mesh=True`` draws the body mesh (needs ``poses``), decimated
     to ``max_faces`` triangles; ``skeleton`` (default: without a mesh) draws the bones.
     ``view``: ``"front"``, ``"side"``, ``"top"`` or ``"3d"``. ``left_tint``: the mesh's left limbs tinted
-    blue (``tint_left``), as the skeleton's left bones are.
+    blue (``tint_left``), as the skeleton's left bones are. ``title``: one line above the whole figure.
+
+    ``views`` (e.g. ``("front", "side")``, replacing ``view``): each pose from every view, one row of
+    panels per view (labelled with its name) under each row of poses, all at one scale, so that depth
+    (a squat's knees, a kick's leg, a punch's arm) shows in the side row. ``titles`` go above the first
+    view's panel; the left/right legend is drawn once for the figure.
     """
+    if views is not None:
+        return _multi_view_grid(joints, titles, ncols, views, mesh, poses=poses, trans=trans, body=body,
+                                skeleton=skeleton, max_faces=max_faces, panel_size=panel_size, legend=legend,
+                                left_tint=left_tint, title=title)
     view = _check_view(view)
     if (joints is None) == (poses is None):
         raise OohmgError("pose_grid needs exactly one of joints or poses")
-    verts = None
-    if poses is not None:
-        j, verts = _pose_to_world(poses, trans, body, need_vertices=mesh)
-        if mesh:
-            body = _load_default_body(body)
-            cluster, faces, vcol = decimate(body, max_faces)
-            if left_tint:
-                vcol = tint_left(body, cluster, vcol)
-    else:
-        if mesh:
-            raise OohmgError("mesh=True needs poses (axis-angle), not joints")
-        j = as_joints(joints, batched=None)
-        if j.ndim == 2:
-            j = j[None]
+    j, verts, mesh_parts = _grid_world(joints, poses, trans, body, mesh, max_faces, left_tint)
+    if mesh:
+        cluster, faces, vcol = mesh_parts
     n = len(j)
     if titles is not None and len(titles) != n:
         raise OohmgError(f"got {len(titles)} titles for {n} poses")
     ncols = max(1, min(n, ncols or 4))
     nrows = -(-n // ncols)
-    w, h = (panel_size, panel_size) if view in ("3d", "top") else (panel_size * 0.8, panel_size)
-    fig = _new_figure(w * ncols, h * nrows + (0.25 if titles else 0))
+    w, h = _panel_size(view, panel_size)
+    fig = _new_figure(w * ncols, h * nrows + (0.25 if titles else 0) + (0.3 if title else 0))
     pts_all = j if verts is None else verts
     # one scale for every panel, so that poses compare
     half = 0.55 * max(float(np.ptp(project(p, view) if view != "3d" else _to_plot3d(p), axis=0).max())
@@ -409,14 +416,111 @@ def pose_grid(joints=None, titles=None, ncols: int | None = None, view: str = "f
             ax.view_init(elev=12, azim=-65)
         if titles is not None:
             ax.set_title(str(titles[i]), fontsize=8)
-    fig.subplots_adjust(left=0.02, right=0.98, bottom=0.02, top=0.92 if titles else 0.98, wspace=0.05, hspace=0.15)
+    top = 0.92 if titles else 0.98
+    if title:
+        fig.suptitle(title, fontsize=9)
+        top = _top_below_title(fig, top, 0.3)
+    fig.subplots_adjust(left=0.02, right=0.98, bottom=0.02, top=top, wspace=0.05, hspace=0.15)
     return fig
 
 
-def view_strip(images, azimuths=None, titles=None, panel_size: float = 1.8) -> Figure:
+def _grid_world(joints, poses, trans, body, mesh, max_faces, left_tint):
+    """pose_grid's input -> (joints (N, 24, 3), vertices or None, (cluster, faces, colours) or None)."""
+    verts, parts = None, None
+    if poses is not None:
+        j, verts = _pose_to_world(poses, trans, body, need_vertices=mesh)
+        if mesh:
+            body = _load_default_body(body)
+            cluster, faces, vcol = decimate(body, max_faces)
+            if left_tint:
+                vcol = tint_left(body, cluster, vcol)
+            parts = (cluster, faces, vcol)
+    else:
+        if mesh:
+            raise OohmgError("mesh=True needs poses (axis-angle), not joints")
+        j = as_joints(joints, batched=None)
+        if j.ndim == 2:
+            j = j[None]
+    return j, verts, parts
+
+
+def _panel_size(view: str, panel_size: float) -> tuple[float, float]:
+    """(width, height) in inches of one pose panel: square from above and in 3D, narrower upright."""
+    return (panel_size, panel_size) if view in ("3d", "top") else (panel_size * 0.8, panel_size)
+
+
+def _multi_view_grid(joints, titles, ncols, views, mesh, *, poses, trans, body, skeleton, max_faces,
+                     panel_size, legend, left_tint, title) -> Figure:
+    """``pose_grid(..., views=...)``: for each row of poses, one row of panels per view."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    views = (views,) if isinstance(views, str) else tuple(views)
+    if not views:
+        raise OohmgError("views must name at least one view, e.g. ('front', 'side')")
+    views = tuple(_check_view(v) for v in views)
+    if (joints is None) == (poses is None):
+        raise OohmgError("pose_grid needs exactly one of joints or poses")
+    j, verts, mesh_parts = _grid_world(joints, poses, trans, body, mesh, max_faces, left_tint)
+    if mesh:
+        cluster, faces, vcol = mesh_parts
+    n, nv = len(j), len(views)
+    if titles is not None and len(titles) != n:
+        raise OohmgError(f"got {len(titles)} titles for {n} poses")
+    ncols = max(1, min(n, ncols or 4))
+    pose_rows = -(-n // ncols)
+    # every panel's limits are a square of one size, so square cells waste no height between the rows
+    w = max(_panel_size(v, panel_size)[0] for v in views)
+    header = 0.3 if (title or legend) else 0.05
+    title_h = 0.25 if titles is not None else 0.0
+    row_h = [w + (title_h if k == 0 else 0) for k in range(nv)]
+    fig = _new_figure(w * ncols, sum(row_h) * pose_rows + header)
+    gs = fig.add_gridspec(pose_rows * nv, ncols, height_ratios=row_h * pose_rows,
+                          left=0.01, right=0.99, bottom=0.01, top=1 - header / fig.get_figheight(),
+                          wspace=0.04, hspace=0.04)
+    pts_all = j if verts is None else verts
+    # one scale for every panel of every view, so that a pose's front and side (and two poses) compare
+    half = 0.55 * max(float(np.ptp(project(p, v) if v != "3d" else _to_plot3d(p), axis=0).max())
+                      for p in pts_all for v in views) + 0.05
+    draw_bones = bool(skeleton or (skeleton is None and not mesh))
+    for i in range(n):
+        r, c = divmod(i, ncols)
+        ground = _ground_height(j[i] if verts is None else verts[i] + 0.02)
+        # framed on the middle of the pose's box, not its mean, so an outstretched limb stays in the panel
+        centre = (pts_all[i].max(0) + pts_all[i].min(0)) / 2
+        for k, view in enumerate(views):
+            ax = fig.add_subplot(gs[r * nv + k, c], projection="3d" if view == "3d" else None)
+            if mesh:
+                plot_mesh(ax, cluster_vertices(verts[i], cluster), faces, view, vertex_colours=vcol)
+            if draw_bones:
+                plot_skeleton(ax, j[i], view, linewidth=1.6 if mesh else 2.2)
+            _draw_ground(ax, view, ground, centre=j[i, 0], half=0.8)
+            _frame_limits(ax, pts_all[i], view, centre=centre, half=half, ground=ground)
+            if view == "3d":
+                ax.view_init(elev=12, azim=-65)
+            (ax.text2D if view == "3d" else ax.text)(0.03, 0.97, view, transform=ax.transAxes, fontsize=7,
+                                                    color="#666666", ha="left", va="top")
+            if titles is not None and k == 0:
+                ax.set_title(str(titles[i]), fontsize=8)
+    if legend:
+        handles = []
+        if draw_bones:
+            handles += [Line2D([], [], color=LEFT_COLOUR, lw=2, label="left"),
+                        Line2D([], [], color=RIGHT_COLOUR, lw=2, label="right")]
+        if mesh and left_tint:
+            handles.append(Patch(color=tint_colour(), label="body's left (tinted)"))
+        if handles:
+            fig.legend(handles=handles, loc="upper right", ncol=len(handles), fontsize=7, frameon=False,
+                       bbox_to_anchor=(0.99, 1.0))
+    if title:
+        fig.suptitle(title, fontsize=9, x=0.02, ha="left", y=1 - 0.04 / fig.get_figheight(), va="top")
+    return fig
+
+
+def view_strip(images, azimuths=None, titles=None, panel_size: float = 1.8, title: str | None = None) -> Figure:
     """The original pipeline's camera images side by side: ``(V, H, W, 3)`` (one row) or
     ``(N, V, H, W, 3)`` (N rows), uint8 or floats in [0, 1]; each column titled with its azimuth.
-    ``titles`` (N) label the rows."""
+    ``titles`` (N) label the rows; ``title`` is one line above the whole strip."""
     im = images.detach().cpu().numpy() if isinstance(images, torch.Tensor) else np.asarray(images)
     if im.ndim == 4:
         im = im[None]
@@ -432,7 +536,8 @@ def view_strip(images, azimuths=None, titles=None, panel_size: float = 1.8) -> F
     if titles is not None and len(titles) != n:
         raise OohmgError(f"got {len(titles)} row titles for {n} rows")
     aspect = im.shape[2] / im.shape[3]
-    fig = _new_figure(panel_size * v, panel_size * aspect * n + 0.3)
+    extra = 0.3 if title else 0.0
+    fig = _new_figure(panel_size * v, panel_size * aspect * n + 0.3 + extra)
     for r in range(n):
         for c in range(v):
             ax = fig.add_subplot(n, v, r * v + c + 1)
@@ -443,17 +548,29 @@ def view_strip(images, azimuths=None, titles=None, panel_size: float = 1.8) -> F
                 ax.set_title(f"azimuth {float(azimuths[c]):g}\N{DEGREE SIGN}", fontsize=8)
             if c == 0 and titles is not None:
                 ax.set_ylabel(str(titles[r]), fontsize=8)
-    fig.subplots_adjust(left=0.03 if titles is None else 0.08, right=0.99, bottom=0.01, top=0.9,
+    top = 0.9
+    if title:
+        fig.suptitle(title, fontsize=9)
+        top = _top_below_title(fig, top, extra)
+    fig.subplots_adjust(left=0.03 if titles is None else 0.08, right=0.99, bottom=0.01, top=top,
                         wspace=0.03, hspace=0.05)
     return fig
 
 
+def _top_below_title(fig: Figure, top: float, extra: float) -> float:
+    """The ``top`` of subplots_adjust that keeps the panels' own header (``1 - top`` of the figure as it
+    was ``extra`` inches shorter) and adds ``extra`` inches above it for a suptitle."""
+    h = fig.get_figheight()
+    return 1 - ((1 - top) * (h - extra) + extra) / h
+
+
 def motion_filmstrip(joints, n: int = 8, view: str = "side", fps: float | None = None, titles: bool = True,
-                     trajectory: bool = True, panel_size: float = 1.6) -> Figure:
+                     trajectory: bool = True, panel_size: float = 1.6, title: str | None = None) -> Figure:
     """``n`` evenly spaced frames of a ``(T, 24, 3)`` motion side by side, each panel centred on its
     frame at one common scale, with the ground line and the pelvis path through the whole motion
     (the dotted line); with ``trajectory`` a last panel shows the path from above, the sampled frames
-    marked."""
+    marked (black square: the start; dots from dark to light: the sampled frames in order).
+    ``title``: one line above the whole strip."""
     j = as_joints(joints, batched=True)
     view = _check_view(view)
     if view == "3d":
@@ -465,7 +582,8 @@ def motion_filmstrip(joints, n: int = 8, view: str = "side", fps: float | None =
     half = 0.55 * max(float(np.ptp(project(j[t], view), axis=0).max()) for t in idx) + 0.08
     path = project(j[:, 0], view)
     panels = len(idx) + int(trajectory)
-    fig = _new_figure(panel_size * 0.75 * len(idx) + (panel_size if trajectory else 0), panel_size + 0.3)
+    extra = 0.3 if title else 0.0
+    fig = _new_figure(panel_size * 0.75 * len(idx) + (panel_size if trajectory else 0), panel_size + 0.3 + extra)
     widths = [0.75] * len(idx) + ([1.0] if trajectory else [])
     gs = fig.add_gridspec(1, panels, width_ratios=widths)
     for k, t in enumerate(idx):
@@ -490,7 +608,11 @@ def motion_filmstrip(joints, n: int = 8, view: str = "side", fps: float | None =
         ax.set_xticks([])
         ax.set_yticks([])
         ax.set_title("path (top)", fontsize=7)
-    fig.subplots_adjust(left=0.01, right=0.99, bottom=0.02, top=0.85, wspace=0.04)
+    top = 0.85
+    if title:
+        fig.suptitle(title, fontsize=8)
+        top = _top_below_title(fig, top, extra)
+    fig.subplots_adjust(left=0.01, right=0.99, bottom=0.02, top=top, wspace=0.04)
     return fig
 
 
@@ -530,9 +652,10 @@ def prompt_timeline(prompt, ax=None, view: str = "front"):
 
 def heatmap(matrix, row_labels=None, col_labels=None, title: str | None = None, cmap: str = "viridis",
             annotate: bool | None = None, fmt: str = "{:.2f}", vmin=None, vmax=None,
-            cbar_label: str | None = None) -> Figure:
+            cbar_label: str | None = None, xlabel: str | None = None, ylabel: str | None = None) -> Figure:
     """A labelled ``(R, C)`` matrix (similarities, confusion, metric tables) with a colour bar; the
-    values are written in the cells when the matrix is small (``annotate=None``: up to 12 x 12)."""
+    values are written in the cells when the matrix is small (``annotate=None``: up to 12 x 12).
+    ``xlabel`` / ``ylabel`` name what the columns and rows are."""
     m = to_numpy(matrix, "matrix")
     if m.ndim != 2 or 0 in m.shape:
         raise OohmgError(f"matrix must be 2D and non-empty, got shape {tuple(m.shape)}")
@@ -560,6 +683,10 @@ def heatmap(matrix, row_labels=None, col_labels=None, title: str | None = None, 
                             color="black" if bright else "white")
     if title:
         ax.set_title(title, fontsize=9)
+    if xlabel:
+        ax.set_xlabel(xlabel, fontsize=8)
+    if ylabel:
+        ax.set_ylabel(ylabel, fontsize=8)
     fig.tight_layout()
     return fig
 
