@@ -69,6 +69,22 @@ def check_texts(texts) -> list[str]:
     return list(texts)
 
 
+def unit_features(f, what: str = "features", n: int | None = None) -> torch.Tensor:
+    """The kit's one check of a feature matrix (text or pose features in the teacher's space): ``(N, D)``,
+    ``N >= 1`` (``n`` rows when given: one per text), finite, no zero row -> unit float32 rows on the CPU,
+    detached; or an ``OohmgError`` that names the problem."""
+    if not isinstance(f, torch.Tensor) or f.dim() != 2 or f.shape[0] == 0:
+        raise OohmgError(f"{what} must be a non-empty (N, D) tensor, got "
+                         f"{tuple(f.shape) if isinstance(f, torch.Tensor) else type(f).__name__}")
+    if n is not None and f.shape[0] != n:
+        raise OohmgError(f"{what} has {f.shape[0]} rows, expected {n} (one per text)")
+    if not torch.isfinite(f).all():
+        raise OohmgError(f"{what} holds NaN or infinite values")
+    if bool((f.norm(dim=-1) == 0).any()):
+        raise OohmgError(f"{what} holds a zero row (no direction to compare)")
+    return F.normalize(f.detach().float().cpu(), dim=-1)
+
+
 def check_images(images) -> torch.Tensor:
     """``uint8 (N, V, H, W, 3)`` numpy array or tensor -> uint8 tensor, or OohmgError."""
     if isinstance(images, np.ndarray):

@@ -208,3 +208,15 @@ def test_paraphrases(teacher, bank):
           {c: round(float(np.mean(v)), 2) for c, v in per.items()})
     # the shipped model measured 0.589 (33 of 56) against a chance of 0.042
     assert hits.mean() > max(0.5, 8 * chance), (hits.mean(), chance)
+
+
+def test_unit_features_is_the_one_feature_check():
+    from oohmg_lite.teacher import unit_features
+    f = unit_features(torch.tensor([[3.0, 4.0], [0.0, 2.0]]), n=2)
+    assert torch.allclose(f, torch.tensor([[0.6, 0.8], [0.0, 1.0]]))
+    for bad, msg in [(torch.zeros(0, 4), "non-empty"), (torch.zeros(3), r"\(N, D\)"), ([[1.0]], "list"),
+                     (torch.tensor([[float("nan"), 1.0]]), "NaN"), (torch.tensor([[0.0, 0.0]]), "zero row")]:
+        with pytest.raises(OohmgError, match=msg):
+            unit_features(bad)
+    with pytest.raises(OohmgError, match="expected 3"):
+        unit_features(torch.ones(2, 4), n=3)

@@ -45,6 +45,7 @@ from ..errors import OohmgError
 from ..rotations import (axis_angle_to_matrix, matrix_to_axis_angle, rotation_6d_to_axis_angle,
                         rotation_6d_to_matrix, slerp_matrix)
 from ..skeleton import NUM_BODY_JOINTS, NUM_JOINTS, PELVIS_HEIGHT, forward_kinematics, full_pose
+from ..teacher import unit_features
 
 
 def _text_features(texts_or_features, encode_text) -> torch.Tensor:
@@ -53,9 +54,7 @@ def _text_features(texts_or_features, encode_text) -> torch.Tensor:
         f = encode_text(texts_or_features)  # a bare str is refused by the teacher with a clear message
     else:
         f = torch.as_tensor(texts_or_features, dtype=torch.float32)
-    if f.dim() != 2 or f.shape[0] == 0 or not torch.isfinite(f).all() or bool((f.norm(dim=-1) == 0).any()):
-        raise OohmgError(f"text features must be a finite, non-zero (N, D) tensor, got {tuple(f.shape)}")
-    return F.normalize(f.detach().float(), dim=-1)
+    return unit_features(f, "text features")
 
 
 # ============================================================================================== text-to-pose

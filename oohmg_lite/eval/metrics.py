@@ -46,24 +46,13 @@ from .retrieval import _poses, pipeline_features  # noqa: F401 (re-exported: not
 from ..rotations import axis_angle_to_rotation_6d
 from ..prompts import kp_frames  # noqa: F401 (re-exported: where a KP prompt puts its poses)
 from ..skeleton import NUM_BODY_JOINTS, NUM_JOINTS, forward_kinematics, root_relative_joints  # noqa: F401
+from ..teacher import unit_features as _feats
 from ..train import recall_at
 
 DEFAULT_KS = (1, 5, 10)
 
 
 # ---------------------------------------------------------------------------------------------- checks
-def _feats(f, what: str, n: int | None = None) -> torch.Tensor:
-    """``(N, D)`` features -> unit float32 rows, or OohmgError."""
-    if not isinstance(f, torch.Tensor) or f.dim() != 2 or f.shape[0] == 0:
-        raise OohmgError(f"{what} must be a (N, D) tensor, got "
-                         f"{tuple(f.shape) if isinstance(f, torch.Tensor) else type(f).__name__}")
-    if n is not None and f.shape[0] != n:
-        raise OohmgError(f"{what} has {f.shape[0]} rows, expected {n} (one per text)")
-    if not torch.isfinite(f).all() or bool((f.norm(dim=-1) == 0).any()):
-        raise OohmgError(f"{what} must be finite and non-zero")
-    return F.normalize(f.detach().float().cpu(), dim=-1)
-
-
 def _ks(ks) -> tuple[int, ...]:
     ks = tuple(ks)
     if not ks or any(isinstance(k, bool) or not isinstance(k, int) or k < 1 for k in ks):

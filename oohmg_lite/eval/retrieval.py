@@ -27,24 +27,15 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from ..assets import asset_path, read_manifest
 from ..errors import OohmgError
 from ..skeleton import check_poses
+from ..teacher import unit_features as _feats
 from ..train import recall_at
 
 # The hand-written paraphrases: a shipped asset (hash-checked), which tests/data/paraphrases.jsonl links to.
 PARAPHRASES = "texts/paraphrases.jsonl"
-
-
-def _feats(x, what: str) -> torch.Tensor:
-    if not isinstance(x, torch.Tensor) or x.ndim != 2 or x.shape[0] == 0:
-        raise OohmgError(f"{what} must be a non-empty (N, D) tensor, got "
-                         f"{tuple(x.shape) if isinstance(x, torch.Tensor) else type(x).__name__}")
-    if not torch.isfinite(x).all():
-        raise OohmgError(f"{what} holds NaN or infinite values")
-    return F.normalize(x.detach().float(), dim=-1)
 
 
 # ------------------------------------------------------------------------------------------------
