@@ -5,7 +5,7 @@ contrastively on (render of a pose, caption) pairs, and the captions come from h
 PoseScript's automatic captioning (Delmas et al., ECCV 2022), re-written for the kit:
 
 1. **posecodes** and 2. **concepts** (module ``posecodes``): measures and codes of the joints, and the
-   named poses of ``shared/concepts.md`` as rules over them.
+   26 named poses (``posecodes.CONCEPTS``) as rules over them.
 3. **selection** (``_select``): the most salient facts first (concepts, then posture, then a random
    draw of body-part states weighted by salience), redundant facts removed ("touch toes" hides "bend
    forward").

@@ -200,7 +200,7 @@ LEX = {
            "the {side} fist shooting forward"],
         n=["a {side} punch", "a {side} jab", "a straight punch with the {side} hand", "a {side}-handed punch",
            "a boxing punch with the {side} fist"]),
-    # Postures (not concepts of concepts.md, but salient when present).
+    # Postures (not among posecodes.CONCEPTS, but salient when present).
     "upside down": dict(
         v=["hang upside down", "turn upside down", "flip over", "go head over heels", "do a handstand",
            "balance upside down"],

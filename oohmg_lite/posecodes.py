@@ -6,8 +6,8 @@ evaluations use the concepts to grade poses ("does the pose show the concept?").
 
 1. **posecodes** (``posecodes``): continuous measures of the joints (elbow angle, hand height relative to
    the head, torso tilt, ...) and categorical codes made from them by thresholds ("left elbow bent").
-2. **concepts** (``concepts``, ``concept_matrix``): the named poses of ``shared/concepts.md`` ("squat",
-   "left punch"), each a rule over posecodes.
+2. **concepts** (``concepts``, ``concept_matrix``): the 26 named poses the kit's teacher must understand
+   (``CONCEPTS``: "squat", "left punch", ...), each a rule over posecodes.
 
 Frames. Joints come in the kit's frame (metres, y up, body facing +z, +x the body's left). The codes use
 a **body frame**: heights and leaning are measured against gravity (world y, from the lowest joint as
@@ -210,7 +210,7 @@ def _codes(m: dict) -> dict:
 
 
 # ----------------------------------------------------------------------------------------------------
-# 2. Concepts: the named poses of shared/concepts.md, as rules over posecodes
+# 2. Concepts: the 26 named poses the teacher must understand, as rules over posecodes
 # ----------------------------------------------------------------------------------------------------
 
 def concept_rules(m: dict) -> dict:

@@ -1,6 +1,6 @@
 """The held-out paraphrase suite: how the kit does on a user's words.
 
-Free-form texts for the 26 concepts of ``shared/concepts.md``, written without the captioner in view
+Free-form texts for the 26 concepts of ``posecodes.CONCEPTS``, written without the captioner in view
 (``assets/texts/paraphrases.jsonl``, 56 texts, and ``assets/texts/paraphrases_heldout.jsonl``, 104 more
 written later and never used to choose anything). Every method's pose for a text is judged
 *geometrically* (``retrieval.shown_concepts``: does the pose show the concept?), never by the teacher that
