@@ -315,8 +315,8 @@ STAGES = {
     "t2p": ("text2pose", "train_text2pose", "Text2PoseConfig", {"evaluate": "pipeline"}, "text2pose/t2p_wordless_lite.pt"),
     "text2pose": ("text2pose", "train_text2pose", "Text2PoseConfig", {"evaluate": "pipeline"},
                   "text2pose/t2p_wordless_lite.pt"),   # the same stage as t2p, under its module's name
-    "motion": ("motion", "train_motion", "MotionConfig", {}, "motion/motion_lite.pt"),
-    "motion-vae": ("motion", "train_motion", "MotionConfig", {"vae": True}, "motion/motion_vae_lite.pt"),
+    "motion": ("motion_train", "train_motion", "MotionConfig", {}, "motion/motion_lite.pt"),
+    "motion-vae": ("motion_train", "train_motion", "MotionConfig", {"vae": True}, "motion/motion_vae_lite.pt"),
 }
 
 

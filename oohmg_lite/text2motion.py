@@ -29,8 +29,8 @@ window conditioned on the frames already made; keys may sit anywhere on the time
 root orientation (the pelvis's tilt; heading is not part of the representation) only when the key says
 so (``prompts.Key.use_root``): poses a user passes do, generated poses (texts, the initial pose) do not,
 because the text-to-pose generator and the prior produce a body with the root at identity, and keeping
-that identity would stand every text upright (a "lying down" text would stay standing). This is
-``MaskedMotionModel.complete_poses``'s rule for ``(24, 3)`` vs ``(21, 3)`` keys.
+that identity would stand every text upright (a "lying down" text would stay standing). One function
+holds the rule, for prompts and for ``MaskedMotionModel.complete_poses`` alike: ``motion_features.keys_to_features``.
 """
 from __future__ import annotations
 
@@ -41,7 +41,8 @@ from typing import Callable, Sequence
 import torch
 
 from .errors import OohmgError
-from .motion import BODY, NUM_FEATURES, ROOT, complete_long, from_features, to_features
+from .motion import complete_long
+from .motion_features import FPS, from_features, keys_to_features
 from .prompts import Key, PosePrompt, from_keys, kp_frames, with_initial_pose
 from .skeleton import forward_kinematics, root_relative_joints
 
@@ -103,7 +104,7 @@ def _generator(generator) -> TextToPose:
     return generator
 
 
-def max_frames(fps: float = 20.0) -> int:
+def max_frames(fps: float = FPS) -> int:
     """The most frames a motion may have at ``fps``: ``MAX_SECONDS`` from the first frame to the last."""
     return int(round(MAX_SECONDS * float(fps))) + 1
 
@@ -144,24 +145,19 @@ def _check_texts(texts) -> tuple[list[str], bool]:
 
 
 # ----------------------------------------------------------------------------------------- the glue
-def prompt_features(prompt: PosePrompt, fps: float = 20.0) -> tuple[torch.Tensor, torch.Tensor]:
+def prompt_features(prompt: PosePrompt, fps: float = FPS) -> tuple[torch.Tensor, torch.Tensor]:
     """The motion model's input for a prompt: ``known (T, 136)`` features and ``mask (T, 136)`` bool.
 
     At each key frame the 21 body joints are known, and the root orientation where ``Key.use_root``
-    (see the module's note); root height and velocities are never known (a pose has none).
+    (see the module's note); root height and velocities are never known (a pose has none):
+    ``motion_features.keys_to_features``, the rule of ``MaskedMotionModel.complete_poses`` too.
     """
     if not isinstance(prompt, PosePrompt):
         raise OohmgError(f"expected a PosePrompt, got {type(prompt).__name__}")
     if not prompt.keys:
         raise OohmgError("the prompt has no key poses: nothing to complete")
-    T = prompt.length
-    known = torch.zeros(T, NUM_FEATURES)
-    mask = torch.zeros(T, NUM_FEATURES, dtype=torch.bool)
-    for t, k in prompt.keys.items():
-        known[t] = to_features(k.pose[None], torch.zeros(1, 3), fps)[0]
-        mask[t, BODY] = True
-        mask[t, ROOT] = k.use_root
-    return known, mask
+    return keys_to_features({t: k.pose for t, k in prompt.keys.items()}, prompt.length,
+                            {t: k.use_root for t, k in prompt.keys.items()}, fps)
 
 
 @torch.no_grad()
@@ -230,7 +226,7 @@ def generate_motion(prompt: PosePrompt, model=None, seed: int | None = None) -> 
 
 
 def text_prompts(texts: Sequence[str], T: int = 60, initial_pose: bool = True,
-                 generator: TextToPose | None = None, fps: float = 20.0, window: int = 60) -> list[PosePrompt]:
+                 generator: TextToPose | None = None, fps: float = FPS, window: int = 60) -> list[PosePrompt]:
     """The paper's prompt for each text: its generated pose at frame ``T // 2`` (``prompts.pose_prompt``)
     and, with ``initial_pose``, the prior's zero-latent pose at frame 0 (``prompts.with_initial_pose``).
     The generator is called once for all texts.
@@ -255,7 +251,7 @@ def text_prompts(texts: Sequence[str], T: int = 60, initial_pose: bool = True,
     return out
 
 
-def text_to_motion(texts, T: int = 60, fps: float = 20.0, initial_pose: bool = True,
+def text_to_motion(texts, T: int = 60, fps: float = FPS, initial_pose: bool = True,
                    generator: TextToPose | None = None, model=None, seed: int | None = None):
     """Text(s) -> :class:`Motion` (a list of them for a list of texts), the paper's way (Sec. 2.2).
 
@@ -274,7 +270,7 @@ def text_to_motion(texts, T: int = 60, fps: float = 20.0, initial_pose: bool = T
     return motions[0] if single else motions
 
 
-def keys_to_motion(keys: Sequence[tuple[int, object]], T: int = 60, fps: float = 20.0, initial_pose: bool = True,
+def keys_to_motion(keys: Sequence[tuple[int, object]], T: int = 60, fps: float = FPS, initial_pose: bool = True,
                    generator: TextToPose | None = None, model=None, seed: int | None = None) -> Motion:
     """``[(frame, text or (24, 3) / (21, 3) pose), ...]`` -> :class:`Motion`.
 

@@ -49,13 +49,20 @@ class FakeGenerator:
         return self.bank[torch.tensor([sum(map(ord, t)) * 7 % len(self.bank) for t in texts])]
 
 
-def test_generate_motion_is_complete_poses_with_the_keys_root_rule(model, bank):
+def test_prompt_features_follow_the_keys_root_rule(model, bank):
+    """A given (24, 3) pose brings its root, a text's pose only its body: ``keys_to_features`` (tested by
+    hand in test_motion_features) with ``Key.use_root``, the rule of ``complete_poses`` too."""
+    from oohmg_lite.motion_features import BODY, ROOT, keys_to_features
     given = bank[200].clone()
     given[0] = torch.tensor([0.4, 0.0, 0.0])            # a tilted pelvis the motion should follow
     prompt = from_keys([(12, given), (40, "a person squatting down low")], T=50,
                        generator=FakeGenerator(bank))
+    known, mask = t2m.prompt_features(prompt)
+    assert mask[[12, 40], BODY].all() and mask[12, ROOT].all() and not mask[40, ROOT].any()
+    assert mask.sum() == 2 * 126 + 6
+    want = keys_to_features({12: given, 40: prompt.keys[40].pose}, 50, {12: True, 40: False})
+    assert torch.equal(known, want[0]) and torch.equal(mask, want[1])
     m = t2m.generate_motion(prompt, model)
-    # A given (24, 3) pose brings its root; a text's pose only its body ((21, 3) for complete_poses).
     pose, trans = model.complete_poses({12: given, 40: prompt.keys[40].pose[1:22]}, 50)
     assert torch.equal(m.pose, pose) and torch.equal(m.trans, trans)
     assert m.prompt is prompt and m.fps == model.config.fps
