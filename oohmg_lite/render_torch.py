@@ -55,6 +55,9 @@ _LIMB_SECTIONS = inspect.signature(body_module._limb).parameters["sections"].def
 _LIMB_CAP = inspect.signature(body_module._limb).parameters["cap"].default
 _MISS = torch.iinfo(torch.int64).max
 _PRIM_BITS = 5  # solid index in the low bits of a z-buffer key (32 solids at most)
+_FAST_REACH = 0.7  # px beyond a piece's disc that a pixel centre may lie and a sample (0.4 px off) be covered
+_FAST_MISS = 1 << 30                 # fast z-buffer: flag of a sample that its solid does not cover
+_FAST_EMPTY = torch.iinfo(torch.int32).max
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -161,6 +164,7 @@ class Solids:
         # Radius of a bounding sphere around each end, in metres (canonical radius x the largest stretch).
         stretch = np.linalg.svd(M, compute_uv=False).max(1)
         self.scale = torch.from_numpy(stretch).float()  # metres per canonical unit, for soft edges
+        self.shrink = torch.from_numpy(np.linalg.svd(M, compute_uv=False).min(1)).float()  # the least stretch
         self.num = P
         # For culling only, long solids are cut into pieces about as long as they are thick, each bounded
         # by the spheres at its two ends: diagonal limbs then cover far fewer pixels than their one box.
@@ -169,6 +173,7 @@ class Solids:
         a = np.concatenate([np.arange(c) / c for c in cuts])
         b = np.concatenate([np.arange(1, c + 1) / c for c in cuts])
         self.piece_span = torch.from_numpy(np.stack([a, b], 1)).float()                # (Q, 2) of L
+        self.piece_first, self.piece_last = torch.from_numpy(a == 0), torch.from_numpy(b == 1)
         q = self.piece_solid.numpy()
         rmax = np.maximum(r0[q] + (r1[q] - r0[q]) * a, r0[q] + (r1[q] - r0[q]) * b)
         self.piece_bound = torch.from_numpy(rmax * stretch[q]).float()
@@ -233,6 +238,41 @@ def _mesh_normal(u, L, table, p):
     return torch.stack([u[..., 0] * c, u[..., 1] * c, phi.sin()], -1)
 
 
+def _cone_gap(o, d, dd, ra, rb, L):
+    """Signed distance (canonical units, positive outside) from the lines of rays ``o + t d`` to a round
+    cone, as the spheres along its axis see it: ``min_z |line - (0, 0, z)| - r(z)`` over ``z`` in ``[0, L]``,
+    in closed form (the squared distance to the axis point is ``D^2 + A (z - z*)^2``, and the minimand is
+    convex in z); and ``tmax``, the larger ray parameter of the line's closest points to the axis' ends."""
+    (ox, oy, oz), (dx, dy, dz) = o, d
+    od_xy = ox * dx + oy * dy
+    inv = 1.0 / dd
+    A = (1.0 - dz * dz * inv).clamp(min=1e-12)
+    Bq = dz * od_xy * inv
+    D2 = (ox * ox + oy * oy - od_xy * od_xy * inv - Bq * Bq / A).clamp(min=0.0)
+    zs = oz - Bq / A                                  # the axis point closest to the line (unclamped)
+    k = (rb - ra) / L.clamp(min=1e-9)
+    z = zs + k * D2.sqrt() / (A * (A - k * k).clamp(min=1e-12)).sqrt()
+    z = torch.minimum(z.clamp(min=0.0), L)
+    gap = (D2 + A * (z - zs) ** 2).sqrt() - (ra + k * z)
+    t0 = -(od_xy + oz * dz) * inv
+    return gap, torch.maximum(t0, t0 + L * dz * inv)
+
+
+def _mesh_normal_parts(u, L, phis, p):
+    """``_mesh_normal`` for the fast mode: components ``u`` (3 tensors (M,)), the profiles' normal angles
+    ``phis (P, R)``, gathered flat; returns the 3 components."""
+    ux, uy, uz = u
+    rho = (ux * ux + uy * uy + 1e-20).sqrt_()
+    n = phis.shape[-1]
+    tau = _profile_tau(rho, uz, L) * (n - 1)
+    i = tau.floor().clamp_(0, n - 2)
+    flat = p * n + i.long()
+    phi0, phi1 = phis.view(-1).take(flat), phis.view(-1).take(flat + 1)
+    phi = phi0 + (tau - i).clamp_(0, 1) * (phi1 - phi0)
+    c = phi.cos() / rho
+    return ux * c, uy * c, phi.sin_()
+
+
 def _closest_to_axis(o, d, dd, ra, rb, L):
     """Where rays pass closest to a round cone's axis segment: the ray parameter ``t``, the radius ``r``
     there (``ra`` to ``rb`` along the segment, clamped to it), and ``r`` minus the ray's distance: a signed
@@ -286,12 +326,22 @@ class TorchRenderer:
         self._R = torch.from_numpy(np.stack([look_at_rotation(d) for d in dirs])).float()      # (K, 3, 3)
         self._light = torch.from_numpy(np.stack([camera_direction(a, self.elevation_deg + LIGHT_RAISE_DEG)
                                                  for a in self.azimuths])).float()             # (K, 3)
+        self._light_cam = torch.einsum("kj,kji->ki", self._light, self._R)  # the same, in each camera's frame
+        step = 2 * self._tan / self.image_size
+        c = (torch.arange(self.image_size, dtype=torch.float32) + 0.5) * step - self._tan
+        self._view_cam = torch.nn.functional.normalize(torch.stack(  # unit direction to the camera, per pixel
+            [-c.expand(self.image_size, -1), c[:, None].expand(-1, self.image_size),
+             torch.ones(self.image_size, self.image_size)], -1).reshape(-1, 3), dim=-1)
         with torch.no_grad():
             rest = self.body.forward(torch.zeros(24, 3)).vertices
         self._rest_centre = (rest.min(0).values + rest.max(0).values) / 2.0
         self._vertex_joint = torch.from_numpy(self.body.vertex_joint)
         self._vertex_local = torch.from_numpy(self.body.rest_vertices) - skeleton.rest_joints()[self._vertex_joint]
+        self._vertex_blocks = [(j, self._vertex_local[self._vertex_joint == j].T.float().contiguous())
+                               for j in range(24) if (self._vertex_joint == j).any()]      # (3, V_j) each
         self.solids = Solids()
+        self._profile_flat = self.solids.profile[:, 1].contiguous()                  # (P, rings)
+        self._smooth_f = self.solids.smooth.float()
         rgb = self.solids.rgb.clone()
         if tint_left:
             rgb[self.solids.left] = torch.tensor(LEFT_TINT_RGB, dtype=torch.float32) / 255.0
@@ -310,17 +360,17 @@ class TorchRenderer:
             return x.to(device=dev, dtype=P.dtype)
 
         joints, G = skeleton.forward_kinematics(P, T, return_transforms=True)   # (N, 24, 3), (N, 24, 3, 3)
-        # The mesh's vertices (what pyrender frames), posed as Mannequin.forward does.
-        vj = self._vertex_joint.to(dev)
-        verts = (G[:, vj] @ f(self._vertex_local)[..., None]).squeeze(-1) + joints[:, vj]   # (N, V, 3)
-        if self.center:
-            centre = (verts.amin(1) + verts.amax(1)) / 2.0
+        # The mesh's vertices (what pyrender frames), posed as Mannequin.forward does, joint by joint.
+        verts = torch.cat([G[:, j] @ f(local) + joints[:, j, :, None] for j, local in self._vertex_blocks], 2)
+        if self.center:                                                              # verts: (N, 3, V)
+            centre = (verts.amin(2) + verts.amax(2)) / 2.0
         else:
             centre = f(self._rest_centre).expand(len(P), 3)
         R, dirs, tan = f(self._R), f(self._dirs), self._tan
-        cam = torch.einsum("nvi,kij->nkvj", verts - centre[:, None], R)               # (N, K, V, 3)
-        lateral = cam[..., :2].abs().amax(-1)
-        d = (lateral / (_FIT_MARGIN * tan) + cam[..., 2]).amax((1, 2)).clamp(min=self.distance)  # (N,)
+        K = len(dirs)
+        cam = (R.transpose(1, 2).reshape(3 * K, 3) @ (verts - centre[..., None])).unflatten(1, (K, 3))
+        lateral = torch.maximum(cam[:, :, 0].abs(), cam[:, :, 1].abs())               # (N, K, V)
+        d = (lateral / (_FIT_MARGIN * tan) + cam[:, :, 2]).amax((1, 2)).clamp(min=self.distance)  # (N,)
         eye = d[:, None, None] * dirs                                                  # (N, K, 3)
         j = sol.joint.to(dev)
         Gp = G[:, j]                                                                   # (N, P, 3, 3)
@@ -405,27 +455,203 @@ class TorchRenderer:
         d = torch.addmm(base, B[..., :2].reshape(-1, 2), within)                     # one product for all rays
         return list(d.reshape(3, len(inst), -1))
 
-    # -- the fast, exact mode ----------------------------------------------------------------------------
-    def _zbuffer(self, geo, N):
-        """``(N * K * S * S, R)`` int64 keys of the nearest solid on each ray: the depth's float bits, then
-        the solid's index, then the ray's (``_MISS`` where no solid is hit)."""
+    # -- the fast mode ---------------------------------------------------------------------------------
+    def _table(self, geo):
+        """Per (pose, view, solid) rows ``(26, N K P)`` for the fast mode: the canonical ray origin (0-2),
+        the direction through pixel (0, 0)'s centre (3-5) and its steps per pixel in x and y (6-8, 9-11),
+        so that the ray through pixel ``(x, y)`` is ``d0 + x dX + y dY``; radii ``ra, rb`` (fitted, 12-13),
+        ``L`` (14), the radius' slope ``k`` (15) and ``k^2`` (16), ``sin`` (fitted, 17); then the camera ->
+        canonical map ``B`` (18-26, row-major) for shading."""
+        sol, B, o, fit = self.solids, geo["B"], geo["o"], geo["fit"]
+        step, tan = 2 * self._tan / self.image_size, self._tan
+        c = torch.tensor([0.5 * step - tan, tan - 0.5 * step, -1.0]).to(B)
+        d0 = B @ c
+        ra, rb, L, sn = (v.to(B) for v in (sol.r0, sol.r1, sol.L, sol.sin))
+        ra, rb, sn = ra * fit, rb * fit, sn * fit
+        k = (rb - ra) / L.clamp(min=1e-9)
+        rows = torch.cat([o, d0, B[..., 0] * step, B[..., 1] * -step,
+                          torch.stack([ra, rb, L.expand_as(ra), k, k * k, sn], -1), B.flatten(-2)], -1)
+        return rows.reshape(-1, 27).T.contiguous()
+
+    def _fast_pairs(self, geo, tab):
+        """Candidate (pose, view, solid, pixel) pairs of the fast mode, about once each: for each culling
+        piece, the pixels whose centre lies within reach (``_FAST_REACH`` px beyond its end discs' larger
+        radius) of the segment between its projected ends, and whose foot on that segment falls in the
+        piece's share of the solid's axis (the first and last pieces keep the pixels beyond the ends).
+        That region is convex, so it is one run of pixels on each row: found row by row in closed form,
+        never pixel by pixel. Returns, per pair, its row's entry in ``rows`` (``tab``'s columns of the
+        pair's solid, with the direction through the row's pixel x = 0 in 3-5) and its pixel ``x`` (float),
+        ``inst`` (into ``(N, K, P)``) and ``pix`` (into ``(N, K, S, S)``)."""
+        S, sol, dev = self.image_size, self.solids, geo["box"].device
+        disc = geo["discs"]
+        Qn = disc.shape[2]
+        ax, ay, ar, bx, by, br = disc.reshape(-1, 6).T
+        R = torch.maximum(ar, br) + _FAST_REACH
+        y0 = (torch.minimum(ay, by) - R - 0.5).ceil().clamp(0, S)
+        y1 = (torch.maximum(ay, by) + R - 0.5).floor().clamp(-1, S - 1)
+        H = (y1 - y0 + 1).clamp(min=0).long()
+        piece = torch.repeat_interleave(H)                                          # one entry per row
+        yc = y0[piece] + (torch.arange(len(piece), device=dev) - (H.cumsum(0) - H)[piece]) + 0.5
+        ax, ay, bx, by, R = (v[piece] for v in (ax, ay, bx, by, R))
+        q = piece % Qn
+        ex, ey = bx - ax, by - ay
+        ee = (ex * ex + ey * ey).clamp(min=1e-12)
+        ne = ee.sqrt()
+        big = 1e6
+
+        def run(a, b, lo, hi):  # the x with lo <= a x + b <= hi
+            a = torch.where(a.abs() < 1e-9, 1e-9, a)
+            u, v = (lo - b) / a, (hi - b) / a
+            return torch.minimum(u, v), torch.maximum(u, v)
+
+        dy = yc - ay
+        # The stadium: the hull of its two end discs' runs and the run of the band between them.
+        hA = (R * R - dy * dy)
+        hB = (R * R - (yc - by) ** 2)
+        sA, sB = hA.clamp(min=0).sqrt(), hB.clamp(min=0).sqrt()
+        lo = torch.minimum(torch.where(hA >= 0, ax - sA, big), torch.where(hB >= 0, bx - sB, big))
+        hi = torch.maximum(torch.where(hA >= 0, ax + sA, -big), torch.where(hB >= 0, bx + sB, -big))
+        # Band: 0 <= (c - A).e <= |e|^2 and |(c - A) x e| <= R |e|, with c = (x, yc).
+        l1, h1 = run(ex, dy * ey - ax * ex, 0.0, ee)
+        l2, h2 = run(-ey, dy * ex + ax * ey, -R * ne, R * ne)
+        lb, hb = torch.maximum(l1, l2), torch.minimum(h1, h2)
+        band = lb <= hb
+        lo = torch.minimum(lo, torch.where(band, lb, big))
+        hi = torch.maximum(hi, torch.where(band, hb, -big))
+        # The piece's share of the axis (a pixel on the boundary between two pieces may come twice).
+        first, last = sol.piece_first.to(dev)[q], sol.piece_last.to(dev)[q]
+        l3, h3 = run(ex, dy * ey - ax * ex, torch.where(first, -big * ee, -1e-4 * ee),
+                     torch.where(last, big * ee, (1 + 1e-4) * ee))
+        lo, hi = torch.maximum(lo, l3), torch.minimum(hi, h3)
+        x0 = (lo - 0.5).ceil().clamp(0, S)
+        x1 = (hi - 0.5).floor().clamp(-1, S - 1)
+        W = (x1 - x0 + 1).clamp(min=0).long()
+        keep = (W > 0).nonzero().squeeze(1)                                        # rows with pixels
+        piece, W, x0, yc = piece[keep], W[keep], x0[keep], yc[keep]
+        nk = piece // Qn
+        inst = nk * sol.num + sol.piece_solid.to(dev)[piece - nk * Qn]
+        yf = yc - 0.5
+        rows = tab.index_select(1, inst)
+        rows[3:6] += yf * rows[9:12]                                                # d at (0, y)
+        start = W.cumsum(0) - W
+        row = torch.repeat_interleave(W)
+        local = torch.arange(len(row), device=dev)
+        xoff = (x0 - start.to(x0))[row]
+        x = xoff + local.to(xoff)
+        pix = (nk * (S * S) + yf.long() * S + x0.long() - start)[row] + local
+        return rows, row, x, inst[row], pix
+
+    def _fast(self, geo, N):
+        """Images ``(N, K, S, S, 3)`` uint8 of the fast mode. Each (pixel, solid) pair is judged from its
+        pixel-centre ray: ``_cone_gap``'s signed distance from the ray to the solid, and its gradient
+        across the pixel (exact to first order: the distance's derivative along the unit vector from the
+        solid's nearest axis point to the ray), give the distance at each of the R samples, so that a
+        sample is covered where that is <= 0; its depth is where the ray enters the sphere around that axis
+        point (exact for a limb seen side-on, and only used to order solids). The multisample z-buffer is a
+        ``scatter_reduce("amin")`` of one int32 key per sample: the depth in 2^-20 m above the solid's
+        index, with bit 30 set where the sample is not covered. ``_fast_resolve`` then shades each pixel's
+        visible solids once, at the pixel centre."""
         S, K, sol = self.image_size, len(self.azimuths), self.solids
-        offs = self._sample_offsets.to(geo["o"].device)
-        Rn, Pn = len(offs), sol.num
-        inst, x, y = self._pairs(geo)
-        p = inst % Pn
-        d = self._ray_dirs(geo, inst, x, y, offs)
-        o = geo["o"].reshape(-1, 3)[inst].T[..., None]
-        prm = torch.stack([sol.r0, sol.r1, sol.L, sol.sin]).to(o)[:, p, None]
-        prm[[0, 1, 3]] *= geo["fit"].reshape(-1)[inst, None]
-        t = _cone_entry(o, d, d[0] * d[0] + d[1] * d[1] + d[2] * d[2], *prm).float()
-        ray = torch.arange(Rn, device=o.device)
-        key = (t.view(torch.int32).long() << (_PRIM_BITS + 2)) | (p[:, None] << 2) | ray
-        key = torch.where(torch.isfinite(t), key, _MISS)
-        idx = ((inst // Pn) * (S * S) + y * S + x)[:, None] * Rn + ray
-        keys = torch.full((N * K * S * S * Rn,), _MISS, dtype=torch.int64, device=o.device)
-        keys.scatter_reduce_(0, idx.reshape(-1), key.reshape(-1), "amin")
-        return keys.reshape(-1, Rn)
+        Pn = sol.num
+        tab = self._table(geo)
+        rows, row, x, inst, pix = self._fast_pairs(geo, tab)
+        ox, oy, oz, dx, dy, dz, Xx, Xy, Xz, Yx, Yy, Yz, ra, _, L, k, k2 = rows[:17].index_select(1, row)
+        dx += x * Xx
+        dy += x * Xy
+        dz += x * Xz
+        # _cone_gap, inlined, keeping what the gradient needs
+        od_xy = ox * dx + oy * dy
+        inv = (dx * dx + dy * dy + dz * dz).reciprocal_()
+        dzi = dz * inv
+        A = (1.0 - dz * dzi).clamp_(min=1e-12)
+        iA = A.reciprocal()
+        Bq = od_xy * dzi
+        BA = Bq * iA
+        D2 = (ox * ox + oy * oy - od_xy * od_xy * inv - Bq * BA).clamp_(min=0.0)
+        zs = oz - BA
+        z = (D2 / (A * (A - k2)).clamp_(min=1e-12)).sqrt_().mul_(k).add_(zs).clamp_(min=0.0)
+        z = torch.minimum(z, L)
+        e = z - zs
+        dist2 = e.mul_(e).mul_(A).add_(D2)
+        dist = dist2.sqrt()
+        r = k.mul_(z).add_(ra)
+        ts = ((oz - z) * dz).add_(od_xy).mul_(inv).neg_()                     # the line's point nearest c(z)
+        wx, wy, wz = ox.addcmul_(ts, dx), oy.addcmul_(ts, dy), oz.addcmul_(ts, dz).sub_(z)
+        g = ts / dist.clamp(min=1e-12)
+        grad = torch.stack([(wx * Xx).addcmul_(wy, Xy).addcmul_(wz, Xz), (wx * Yx).addcmul_(wy, Yy).addcmul_(wz, Yz)])
+        grad *= g
+        depth = ts - (r * r - dist2).clamp_(min=0.0).mul_(inv).sqrt_()
+        gap = dist.sub_(r)
+        key = (depth.clamp_(0.0, 31.0).mul_(2.0 ** 20).int() << _PRIM_BITS) | (inst % Pn).int()
+        offs = (self._sample_offsets.to(gap) - 0.5)                           # (R, 2) from the centre
+        Rn = len(offs)
+        sd = torch.addmm(gap[None].expand(Rn, -1), offs, grad)               # (R, T)
+        miss = (sd.view(torch.int32) >> 31).bitwise_not_().bitwise_and_(_FAST_MISS)  # sd >= 0: not covered
+        n_pix = N * K * S * S
+        keys = torch.full((Rn * n_pix,), _FAST_EMPTY, dtype=torch.int32, device=gap.device)
+        idx = pix + n_pix * torch.arange(Rn, device=gap.device)[:, None]
+        keys.scatter_reduce_(0, idx.reshape(-1), miss.bitwise_or_(key).reshape(-1), "amin")
+        return self._fast_resolve(tab, keys.reshape(Rn, N * K, S, S), N)
+
+    def _fast_resolve(self, tab, keys, N):
+        """The multisample resolve of keys ``(R, N K, S, S)``: each sample's colour is its solid's shading
+        at the pixel centre (OpenGL shades a triangle once per pixel, at the centre, for all the samples it
+        covers), the background's where no solid covers it; a pixel is the mean of its samples."""
+        S, K, Rn = self.image_size, len(self.azimuths), keys.shape[0]
+        first = keys[0]
+        for r in range(1, Rn):
+            first = torch.minimum(first, keys[r])
+        nk, row, col = (first < _FAST_MISS).nonzero(as_tuple=True)
+        pix = (nk * S + row) * S + col
+        kk = keys.reshape(Rn, -1).index_select(1, pix)                             # (R, M)
+        first = first.view(-1)[pix]
+        mask = 2 ** _PRIM_BITS - 1
+        hit = kk < _FAST_MISS
+        other = hit & ((kk ^ first) & mask != 0)                                   # another solid than first's
+        c_first = self._fast_colour(tab, nk, row, col, first)
+        bg = self.background.to(c_first)
+        nhit = hit.sum(0)
+        nother = other.sum(0)
+        colour = (nhit - nother)[:, None] * c_first + (Rn - nhit)[:, None] * bg
+        j, i = other.nonzero(as_tuple=True)
+        if len(i):
+            colour = colour.index_add(0, i, self._fast_colour(tab, nk[i], row[i], col[i], kk[j, i]))
+        img = torch.empty(N * K * S * S, 3, dtype=torch.uint8, device=keys.device)
+        img[:] = (self.background * 255).round().to(torch.uint8).to(keys.device)
+        img[pix] = (colour * (255 / Rn)).round_().to(torch.uint8)
+        return img.reshape(N, K, S, S, 3)
+
+    def _fast_colour(self, tab, nk, row, col, key):
+        """Shading at the centre of pixels ``(nk, row, col)`` of the solid in fast z-buffer ``key``: where
+        the centre ray enters it (exactly, ``_cone_entry``), or, where that ray misses it (a sample on the
+        silhouette did not), at the key's depth, just off its outline."""
+        S, K, Pn = self.image_size, len(self.azimuths), self.solids.num
+        p = (key & (2 ** _PRIM_BITS - 1)).long()
+        t_key = (key >> _PRIM_BITS).float() * 2.0 ** -20
+        inst = nk * Pn + p
+        (ox, oy, oz, dx, dy, dz, Xx, Xy, Xz, Yx, Yy, Yz, ra, rb, L, k, _, sn,
+         b00, b01, b02, b10, b11, b12, b20, b21, b22) = tab.index_select(1, inst)
+        xf, yf = col.to(ox), row.to(ox)
+        d = [dx.addcmul_(xf, Xx).addcmul_(yf, Yx), dy.addcmul_(xf, Xy).addcmul_(yf, Yy),
+             dz.addcmul_(xf, Xz).addcmul_(yf, Yz)]
+        o = [ox, oy, oz]
+        dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+        t = _cone_entry(o, d, dd, ra, rb, L, sn)
+        t = torch.where(t < torch.inf, t, t_key)
+        u = [oc.addcmul_(t, dc) for oc, dc in zip(o, d)]                          # canonical, on the surface
+        # The normal: an ellipsoid's is u itself (its canonical form is the unit sphere), a limb's is the
+        # mesh's interpolated vertex normal (left unnormalised: only its direction matters below).
+        mx, my, mz = _mesh_normal_parts(u, L, self._profile_flat.to(ox), p)
+        smooth = self._smooth_f.to(ox)[p]
+        nx, ny, nz = (m + smooth * (uc - m) for m, uc in zip((mx, my, mz), u))
+        # Camera-space normal: normals map from canonical to camera by B^T (B: camera -> canonical).
+        cx = b00 * nx + b10 * ny + b20 * nz
+        cy = b01 * nx + b11 * ny + b21 * nz
+        cz = b02 * nx + b12 * ny + b22 * nz
+        s = (cx * cx + cy * cy + cz * cz).clamp_(min=1e-24).rsqrt_()
+        n = torch.stack([cx * s, cy * s, cz * s], -1)
+        v = self._view_cam.to(ox).index_select(0, row * S + col)
+        return self._shade(n, v, nk % K, self._rgb.to(ox).index_select(0, p), light=self._light_cam.to(ox)).float()
 
     def _surface_colour(self, geo, u, n_, k_, p, dcam):
         """Colour of canonical points ``u (M, 3)`` on (or next to) solids ``p`` seen along camera rays
@@ -439,11 +665,12 @@ class TorchRenderer:
         F = torch.nn.functional
         return self._shade(F.normalize(nw, dim=-1), F.normalize(v, dim=-1), k_, self._rgb.to(u)[p])
 
-    def _shade(self, n, v, k, rgb):
+    def _shade(self, n, v, k, rgb, light=None):
         """pyrender's ``mesh.frag`` for its white metallic-roughness material lit by one directional light,
         times the vertex colour, then gamma 2.2: unit normals ``n (M, 3)``, unit directions to the camera
-        ``v (M, 3)``, views ``k (M,)``, colours ``rgb (M, 3)`` -> ``(M, 3)`` in [0, 1]."""
-        l = self._light.to(n)[k]
+        ``v (M, 3)``, views ``k (M,)``, colours ``rgb (M, 3)`` -> ``(M, 3)`` in [0, 1]. ``light (K, 3)``:
+        the direction to the light in the frame of ``n`` and ``v`` (default: world)."""
+        l = (self._light.to(n) if light is None else light)[k]
         hvec = torch.nn.functional.normalize(l + v, dim=-1)
         nl = (n * l).sum(-1).clamp(0.001, 1.0)
         nv = (n * v).sum(-1).abs().clamp(0.001, 1.0)
@@ -563,7 +790,7 @@ class TorchRenderer:
                 if differentiable:
                     out.append(self._soft(geo, len(p)))
                 else:
-                    out.append(self._resolve(geo, self._zbuffer(geo, len(p)), len(p)))
+                    out.append(self._fast(geo, len(p)))
             img = torch.cat(out)
         return img[0] if single else img
 
