@@ -353,6 +353,13 @@ def caption(joints, rng, n_facts: int | None = None, action: str | None = None) 
     return _realise(_select(con, on, row, r, n_facts), act, r)
 
 
+def caption_seeds(seed: int, n: int, offset: int = 0) -> list[int]:
+    """The seeds of ``n`` captions per pose for a config's ``seed``: ``offset + 1000 seed + k``, a block of
+    1000 per config seed; ``offset`` keeps one use's captions apart from another's (the teacher's training
+    captions use 0, its held-out ones 10,000, the Text-mode generator's 500)."""
+    return [offset + seed * 1000 + k for k in range(n)]
+
+
 def captions(joints_batch, seed: int = 0, n_facts: int | None = None, actions=None) -> list[str]:
     """Captions of a batch ``(N, 24, 3)`` of joints: one per pose, pose ``i`` seeded by ``(seed, i)``.
 

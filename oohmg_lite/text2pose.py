@@ -50,6 +50,7 @@ T2P_ASSET = "text2pose/t2p_wordless_lite.pt"
 MADE_BY = "python -m oohmg_lite train text2pose --config lite"
 LICENCE = "MIT (kit)"
 CACHE_DIR = REPO_ROOT / "cache" / "text2pose"
+TEXT_CAPTION_SEED_OFFSET = 500  # the text modes' captions: seeds apart from the teacher's (captions.caption_seeds)
 MODES = ("random", "text", "random+text")
 LOSSES = ("tpa", "score")
 
@@ -256,13 +257,13 @@ class TextToPose(nn.Module):
 
 def caption_texts(bank_poses: torch.Tensor, per_pose: int, seed: int = 0) -> list[str]:
     """Distinct automatic captions of bank poses (``captions.captions``), ``per_pose`` seeds each."""
-    from .captions import captions
+    from .captions import caption_seeds, captions
     from .skeleton import forward_kinematics
 
     joints = forward_kinematics(bank_poses)
     out: list[str] = []
-    for k in range(per_pose):
-        out += list(captions(joints, seed=seed * 1000 + 500 + k))
+    for s in caption_seeds(seed, per_pose, offset=TEXT_CAPTION_SEED_OFFSET):
+        out += list(captions(joints, seed=s))
     return sorted(set(out))
 
 

@@ -43,6 +43,8 @@ from ..errors import OohmgError
 
 EXPERIMENTS = ("lambda", "text-vs-random", "score-vs-tpa", "methods", "completion", "paraphrases")
 
+SEEN_TEXTS_SEED_OFFSET = 11  # seen_texts' draw of the training captions: a stream of its own
+
 # The supplementary's numbers (BABEL texts, real CLIP ViT; AMASS poses), for side-by-side tables.
 PAPER = {
     "lambda": {0.0: {"clip_score": 0.2711, "in_distrib": 0.0111, "top50": 0.7224},
@@ -142,7 +144,7 @@ def seen_texts(config=None, bank=None) -> list[str]:
     """``n_texts`` of the text modes' own training captions (seeded): texts "seen" by Text and Random+Text."""
     c = _config(config)
     texts = training_captions(c, bank)
-    g = torch.Generator().manual_seed(c.seed + 11)
+    g = torch.Generator().manual_seed(c.seed + SEEN_TEXTS_SEED_OFFSET)
     return [texts[i] for i in torch.randperm(len(texts), generator=g)[:c.n_texts].tolist()]
 
 
@@ -518,23 +520,61 @@ def clip_root_speeds(still_m_s: float = 0.2) -> list[dict]:
     return rows
 
 
-def markdown_table(rows: list[dict], columns: list[str] | None = None, digits: int = 4) -> str:
-    """Rows of plain dicts -> a GitHub markdown table (columns: the union of the rows' keys, in order)."""
+def count_cell(fraction: float, n: int) -> str:
+    """A fraction of ``n`` texts (a TopK, a concept accuracy) -> ``"13/16 [0.57, 0.93]"``: the count and its
+    95 % Wilson interval (``heldout.wilson``). Where ties made the count an expectation (``metrics.topk_r_precision``
+    and ``motion_topk`` break ties at random in expectation) it keeps one decimal: ``"2.9/32 [...]"``."""
+    from .heldout import wilson
+
+    k = float(fraction) * n
+    if abs(k - round(k)) < 1e-6:
+        k = round(k)
+    lo, hi = wilson(k, n)
+    return f"{k if isinstance(k, int) else round(k, 1)}/{n} [{lo:.2f}, {hi:.2f}]"
+
+
+def markdown_table(rows: list[dict], columns: list[str] | None = None, digits: int = 4,
+                   counts: dict[str, int] | None = None) -> str:
+    """Rows of plain dicts -> a GitHub markdown table (columns: the union of the rows' keys, in order).
+
+    digits: decimals of the floats; counts: ``{column: n}``, columns of fractions of ``n`` texts, printed
+    as a count with its interval (:func:`count_cell`) instead of a fraction.
+    """
     if not rows:
         raise OohmgError("no rows to print")
     if columns is None:
         columns = list(dict.fromkeys(k for r in rows for k in r))
+    counts = counts or {}
 
-    def cell(v):
+    def cell(k, v):
         if v is None:
             return ""
+        if k in counts and isinstance(v, (int, float)):
+            return count_cell(v, counts[k])
         if isinstance(v, float):
             return f"{v:.{digits}f}"
         return str(v)
 
     lines = ["| " + " | ".join(columns) + " |", "|" + "|".join("---" for _ in columns) + "|"]
-    lines += ["| " + " | ".join(cell(r.get(k)) for k in columns) + " |" for r in rows]
+    lines += ["| " + " | ".join(cell(k, r.get(k)) for k in columns) + " |" for r in rows]
     return "\n".join(lines)
+
+
+def kp_cases(methods: dict, T: int = 60, Ks=(1, 2, 3), n: int = 20, seed: int = 0) -> dict:
+    """``metrics.kp_table`` with every case kept, for intervals: the same ``n`` cases per K, the same
+    methods ``{name: complete(condition_poses (K, 24, 3), T) -> motion}``; returns ``{name: {"kp": {K: (n,)
+    array of KP in metres}, "ms_per_motion": float}}``."""
+    from . import metrics
+
+    clusters = metrics.condition_pose_clusters(seed=seed)
+    cases = {K: metrics.sample_kp_conditions(K, n, seed + K, clusters) for K in Ks}
+    out = {}
+    for name, complete in methods.items():
+        t0, vals = time.perf_counter(), {}
+        for K, conds in cases.items():
+            vals[K] = np.array([metrics.kp(complete(c, T), c) for c in conds])
+        out[name] = {"kp": vals, "ms_per_motion": 1000 * (time.perf_counter() - t0) / (n * len(cases))}
+    return out
 
 
 def run_experiment(name: str, config="lite", out: str | Path | None = None, progress: bool = True) -> dict:
