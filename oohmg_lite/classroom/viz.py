@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import io
 import os
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -418,8 +419,7 @@ def pose_grid(joints=None, titles=None, ncols: int | None = None, view: str = "f
             ax.set_title(str(titles[i]), fontsize=8)
     top = 0.92 if titles else 0.98
     if title:
-        fig.suptitle(title, fontsize=9)
-        top = _top_below_title(fig, top, 0.3)
+        top = _title_above(fig, title, top, 0.3)
     fig.subplots_adjust(left=0.02, right=0.98, bottom=0.02, top=top, wspace=0.05, hspace=0.15)
     return fig
 
@@ -471,10 +471,16 @@ def _multi_view_grid(joints, titles, ncols, views, mesh, *, poses, trans, body, 
     pose_rows = -(-n // ncols)
     # every panel's limits are a square of one size, so square cells waste no height between the rows
     w = max(_panel_size(v, panel_size)[0] for v in views)
-    header = 0.3 if (title or legend) else 0.05
+    draw_bones = bool(skeleton or (skeleton is None and not mesh))
+    has_legend = legend and (draw_bones or (mesh and left_tint))
+    # the header: the title wrapped to the figure's width (about 14 characters an inch at 9 pt), the
+    # legend on its own line under it
+    title_lines = textwrap.wrap(title, max(20, int(14 * w * ncols))) if title else []
+    header = 0.05 + 0.2 * len(title_lines) + (0.25 if has_legend else 0)
     title_h = 0.25 if titles is not None else 0.0
     row_h = [w + (title_h if k == 0 else 0) for k in range(nv)]
     fig = _new_figure(w * ncols, sum(row_h) * pose_rows + header)
+    H = fig.get_figheight()
     gs = fig.add_gridspec(pose_rows * nv, ncols, height_ratios=row_h * pose_rows,
                           left=0.01, right=0.99, bottom=0.01, top=1 - header / fig.get_figheight(),
                           wspace=0.04, hspace=0.04)
@@ -482,7 +488,6 @@ def _multi_view_grid(joints, titles, ncols, views, mesh, *, poses, trans, body, 
     # one scale for every panel of every view, so that a pose's front and side (and two poses) compare
     half = 0.55 * max(float(np.ptp(project(p, v) if v != "3d" else _to_plot3d(p), axis=0).max())
                       for p in pts_all for v in views) + 0.05
-    draw_bones = bool(skeleton or (skeleton is None and not mesh))
     for i in range(n):
         r, c = divmod(i, ncols)
         ground = _ground_height(j[i] if verts is None else verts[i] + 0.02)
@@ -502,18 +507,17 @@ def _multi_view_grid(joints, titles, ncols, views, mesh, *, poses, trans, body, 
                                                     color="#666666", ha="left", va="top")
             if titles is not None and k == 0:
                 ax.set_title(str(titles[i]), fontsize=8)
-    if legend:
+    if title_lines:
+        fig.suptitle("\n".join(title_lines), fontsize=9, x=0.01, ha="left", y=1 - 0.04 / H, va="top")
+    if has_legend:
         handles = []
         if draw_bones:
             handles += [Line2D([], [], color=LEFT_COLOUR, lw=2, label="left"),
                         Line2D([], [], color=RIGHT_COLOUR, lw=2, label="right")]
         if mesh and left_tint:
             handles.append(Patch(color=tint_colour(), label="body's left (tinted)"))
-        if handles:
-            fig.legend(handles=handles, loc="upper right", ncol=len(handles), fontsize=7, frameon=False,
-                       bbox_to_anchor=(0.99, 1.0))
-    if title:
-        fig.suptitle(title, fontsize=9, x=0.02, ha="left", y=1 - 0.04 / fig.get_figheight(), va="top")
+        fig.legend(handles=handles, loc="upper right", ncol=len(handles), fontsize=7, frameon=False,
+                   bbox_to_anchor=(0.99, 1 - (0.02 + 0.2 * len(title_lines)) / H), borderaxespad=0)
     return fig
 
 
@@ -550,18 +554,20 @@ def view_strip(images, azimuths=None, titles=None, panel_size: float = 1.8, titl
                 ax.set_ylabel(str(titles[r]), fontsize=8)
     top = 0.9
     if title:
-        fig.suptitle(title, fontsize=9)
-        top = _top_below_title(fig, top, extra)
+        top = _title_above(fig, title, top, extra)
     fig.subplots_adjust(left=0.03 if titles is None else 0.08, right=0.99, bottom=0.01, top=top,
                         wspace=0.03, hspace=0.05)
     return fig
 
 
-def _top_below_title(fig: Figure, top: float, extra: float) -> float:
-    """The ``top`` of subplots_adjust that keeps the panels' own header (``1 - top`` of the figure as it
-    was ``extra`` inches shorter) and adds ``extra`` inches above it for a suptitle."""
+def _title_above(fig: Figure, title: str, top: float, extra: float, fontsize: float = 9) -> float:
+    """Put ``title`` over the panels and return the new ``top`` for subplots_adjust: the panels keep the
+    header they had (``1 - top`` of the figure before it grew by ``extra`` inches); the title sits just
+    above the panels' own titles (0.25 in), and what stays empty above it is cropped by a tight save."""
     h = fig.get_figheight()
-    return 1 - ((1 - top) * (h - extra) + extra) / h
+    new_top = 1 - ((1 - top) * (h - extra) + extra) / h
+    fig.suptitle(title, fontsize=fontsize, y=new_top + 0.25 / h, va="bottom")
+    return new_top
 
 
 def motion_filmstrip(joints, n: int = 8, view: str = "side", fps: float | None = None, titles: bool = True,
@@ -610,8 +616,7 @@ def motion_filmstrip(joints, n: int = 8, view: str = "side", fps: float | None =
         ax.set_title("path (top)", fontsize=7)
     top = 0.85
     if title:
-        fig.suptitle(title, fontsize=8)
-        top = _top_below_title(fig, top, extra)
+        top = _title_above(fig, title, top, extra, fontsize=8)
     fig.subplots_adjust(left=0.01, right=0.99, bottom=0.02, top=top, wspace=0.04)
     return fig
 
