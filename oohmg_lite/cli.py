@@ -137,7 +137,7 @@ BATCH = 64  # texts encoded at a time: a long --file prints its first results at
 def _clean_texts(texts: list[str]) -> list[str]:
     """Texts as typed, less a byte-order mark, then the teacher's rules (which refuse invalid bytes and
     texts of only invisible characters)."""
-    from .teacher import check_texts
+    from .texts import check_texts
     return check_texts([t.strip().lstrip("\ufeff").strip() for t in texts])
 
 

@@ -21,6 +21,7 @@ import torch
 
 from .errors import OohmgError
 from .skeleton import NUM_BODY_JOINTS, NUM_JOINTS, full_pose
+from .texts import check_texts
 
 PosesOfTexts = Callable[[list], torch.Tensor]  # what a prompt calls "generator": list[str] -> (N, 24, 3) poses
 SOURCES = ("text", "initial pose", "given")
@@ -136,8 +137,7 @@ def _resolve(items: Sequence, generator: PosesOfTexts | None) -> list[Key]:
         if generator is None:
             raise OohmgError(f"the prompt holds texts ({texts[0]!r}, ...): pass generator=... "
                              "(a callable list[str] -> (N, 24, 3) poses, e.g. a text-to-pose generator)")
-        if any(not t.strip() for t in texts):
-            raise OohmgError("prompt texts must not be empty")
+        check_texts(texts)
         out = generator(list(texts))
         if not isinstance(out, torch.Tensor) or out.dim() != 3 or out.shape[0] != len(texts):
             raise OohmgError(f"the generator must return ({len(texts)}, 24, 3) poses, got "

@@ -36,17 +36,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Sequence
 
 import torch
 
 from .errors import OohmgError
 from .motion import complete_long
 from .motion_features import FPS, from_features, keys_to_features
-from .prompts import Key, PosePrompt, from_keys, kp_frames, with_initial_pose
+from .prompts import Key, PosePrompt, PosesOfTexts, from_keys, kp_frames, with_initial_pose
 from .skeleton import forward_kinematics, root_relative_joints
+from .texts import check_texts
 
-TextToPose = Callable[[list], torch.Tensor]
 MAX_SECONDS = 60.0  # longest motion; past one window (3 s) it is made window by window (motion.complete_long)
 
 
@@ -95,7 +95,7 @@ def _model(model):
     return model
 
 
-def _generator(generator) -> TextToPose:
+def _generator(generator) -> PosesOfTexts:
     if generator is None:
         from .text2pose import load_text2pose
         return load_text2pose().generate
@@ -131,17 +131,9 @@ def _check_fps(fps, model) -> float:
 
 
 def _check_texts(texts) -> tuple[list[str], bool]:
-    """A text or a list of texts -> (list, whether one text was given)."""
+    """A text or a list of texts -> (list, whether one text was given), by the kit's rules (``texts``)."""
     single = isinstance(texts, str)
-    texts = [texts] if single else texts
-    if not isinstance(texts, (list, tuple)) or not texts:
-        raise OohmgError("give a text or a non-empty list of texts")
-    for t in texts:
-        if not isinstance(t, str):
-            raise OohmgError(f"texts must be strings, got {type(t).__name__}")
-        if not t.strip():
-            raise OohmgError("texts must not be empty")
-    return list(texts), single
+    return check_texts([texts] if single else texts), single
 
 
 # ----------------------------------------------------------------------------------------- the glue
@@ -226,7 +218,7 @@ def generate_motion(prompt: PosePrompt, model=None, seed: int | None = None) -> 
 
 
 def text_prompts(texts: Sequence[str], T: int = 60, initial_pose: bool = True,
-                 generator: TextToPose | None = None, fps: float = FPS, window: int = 60) -> list[PosePrompt]:
+                 generator: PosesOfTexts | None = None, fps: float = FPS, window: int = 60) -> list[PosePrompt]:
     """The paper's prompt for each text: its generated pose at frame ``T // 2`` (``prompts.pose_prompt``)
     and, with ``initial_pose``, the prior's zero-latent pose at frame 0 (``prompts.with_initial_pose``).
     The generator is called once for all texts.
@@ -252,7 +244,7 @@ def text_prompts(texts: Sequence[str], T: int = 60, initial_pose: bool = True,
 
 
 def text_to_motion(texts, T: int = 60, fps: float = FPS, initial_pose: bool = True,
-                   generator: TextToPose | None = None, model=None, seed: int | None = None):
+                   generator: PosesOfTexts | None = None, model=None, seed: int | None = None):
     """Text(s) -> :class:`Motion` (a list of them for a list of texts), the paper's way (Sec. 2.2).
 
     T: frames, in ``[2, max_frames()]`` (60 = 3 s at 20 fps; up to ``MAX_SECONDS``, window by window);
@@ -271,7 +263,7 @@ def text_to_motion(texts, T: int = 60, fps: float = FPS, initial_pose: bool = Tr
 
 
 def keys_to_motion(keys: Sequence[tuple[int, object]], T: int = 60, fps: float = FPS, initial_pose: bool = True,
-                   generator: TextToPose | None = None, model=None, seed: int | None = None) -> Motion:
+                   generator: PosesOfTexts | None = None, model=None, seed: int | None = None) -> Motion:
     """``[(frame, text or (24, 3) / (21, 3) pose), ...]`` -> :class:`Motion`.
 
     Texts go through ``generator`` (loaded only when a key is a text). With ``initial_pose`` the initial
@@ -284,8 +276,9 @@ def keys_to_motion(keys: Sequence[tuple[int, object]], T: int = 60, fps: float =
     for item in keys:
         if not (isinstance(item, (tuple, list)) and len(item) == 2):
             raise OohmgError(f"each key must be a (frame, text or pose) pair, got {item!r}")
-    if any(isinstance(x, str) and not x.strip() for _, x in keys):
-        raise OohmgError("key texts must not be empty")
+    key_texts = [x for _, x in keys if isinstance(x, str)]
+    if key_texts:
+        check_texts(key_texts)
     gen = _generator(generator) if any(isinstance(x, str) for _, x in keys) else None
     prompt = from_keys(keys, T, gen, fps)
     if initial_pose and 0 not in prompt.keys:
@@ -293,22 +286,8 @@ def keys_to_motion(keys: Sequence[tuple[int, object]], T: int = 60, fps: float =
     return generate_motion(prompt, model, seed)
 
 
-def parse_key(spec: str) -> tuple[int, str]:
-    """The CLI's ``--key FRAME:TEXT`` -> ``(frame, text)``, e.g. ``"30:a person jumping"``."""
-    frame, sep, text = str(spec).partition(":")
-    try:
-        f = int(frame.strip())
-    except ValueError:
-        f = None
-    if not sep or f is None:
-        raise OohmgError(f"--key {spec!r}: expected FRAME:TEXT, e.g. 30:'a person jumping'")
-    if not text.strip():
-        raise OohmgError(f"--key {spec!r}: the text after the colon is empty")
-    return f, text.strip()
-
-
 def generate_motions(texts: list[str], T: int = 60, initial_pose: bool = True,
-                     generator: TextToPose | None = None, model=None) -> list[tuple[torch.Tensor, torch.Tensor]]:
+                     generator: PosesOfTexts | None = None, model=None) -> list[tuple[torch.Tensor, torch.Tensor]]:
     """``[(pose (T, 24, 3), trans (T, 3))]``, one per text: the baselines' interface, for
     ``metrics.motion_metrics_table``."""
     return [(m.pose, m.trans) for m in text_to_motion(list(texts), T, initial_pose=initial_pose,

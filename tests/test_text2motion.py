@@ -161,14 +161,6 @@ def test_save_bvh(model, bank, tmp_path):
         m.save(tmp_path / "m.txt")
 
 
-def test_parse_key():
-    assert t2m.parse_key("30:a person jumping") == (30, "a person jumping")
-    assert t2m.parse_key(" 5 : arms up: high ") == (5, "arms up: high")
-    for bad in ["a person", "x:arms up", "10:", "10:  "]:
-        with pytest.raises(OohmgError):
-            t2m.parse_key(bad)
-
-
 def test_bad_input_raises_oohmg_error(model, bank):
     g = FakeGenerator(bank)
     cases = [
@@ -178,8 +170,10 @@ def test_bad_input_raises_oohmg_error(model, bank):
         (lambda: t2m.keys_to_motion([5, bank[0]], T=60, model=model), "pair"),
         (lambda: t2m.keys_to_motion([(5, bank[0]), (5, bank[1])], T=60, model=model), "duplicate"),
         (lambda: t2m.text_to_motion("", generator=g, model=model), "empty"),
-        (lambda: t2m.text_to_motion([], generator=g, model=model), "non-empty"),
-        (lambda: t2m.text_to_motion([3], generator=g, model=model), "strings"),
+        (lambda: t2m.text_to_motion([], generator=g, model=model), "empty list"),
+        (lambda: t2m.text_to_motion([3], generator=g, model=model), "must be a string"),
+        (lambda: t2m.text_to_motion("x" * 1001, generator=g, model=model), "limit is 1000"),   # texts.check_texts
+        (lambda: t2m.keys_to_motion([(5, "\u200b")], T=60, generator=g, model=model), "invisible"),
         (lambda: t2m.text_to_motion("arms up", T=1, generator=g, model=model), r"\[2, 1201\]"),
         (lambda: t2m.text_to_motion("arms up", T=1202, generator=g, model=model), r"\[2, 1201\]"),
         (lambda: t2m.text_to_motion("arms up", T=30.0, generator=g, model=model), "integer"),
