@@ -199,94 +199,132 @@ def read_bvh(path, unit: str = "m", names=JOINT_NAMES):
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as e:
         raise OohmgError(f"cannot read BVH file {path}: {e}") from None
-    tok = text.split()
-    i = 0
+    tok = _Tokens(path, text)
+    jnames, parents, offsets, channels = _read_hierarchy(tok)
+    frame_time, data = _read_motion(tok, sum(len(c) for c in channels))
+    s = _UNITS[unit]
+    R, trans = _channels_to_rotations(tok, jnames, channels, data, s)
+    offsets = torch.tensor(offsets, dtype=torch.float64) / s
+    pose = matrix_to_axis_angle(R)
+    fps = 1.0 / frame_time
+    if abs(fps - round(fps)) < 1e-6 * fps:  # Frame Time is written rounded; 1 / 0.0333333333 is 30
+        fps = float(round(fps))
+    if sorted(jnames) == sorted(names) and list(jnames) != list(names):
+        jnames, parents, offsets, pose = _in_order(names, jnames, parents, offsets, pose)
+    return jnames, parents, offsets.float(), fps, pose.float(), trans.float()
 
-    def bad(msg):
-        return OohmgError(f"{path} is not a valid BVH file: {msg}")
 
-    def take():
-        nonlocal i
-        if i >= len(tok):
-            raise bad("unexpected end of file")
-        i += 1
-        return tok[i - 1]
+class _Tokens:
+    """A BVH file's whitespace-separated tokens, taken front to back; ``bad`` is the error naming the file."""
 
-    def floats(n):
+    def __init__(self, path: Path, text: str):
+        self.path, self.tok, self.i = path, text.split(), 0
+
+    def bad(self, msg: str) -> OohmgError:
+        return OohmgError(f"{self.path} is not a valid BVH file: {msg}")
+
+    def take(self) -> str:
+        if self.i >= len(self.tok):
+            raise self.bad("unexpected end of file")
+        self.i += 1
+        return self.tok[self.i - 1]
+
+    def floats(self, n: int) -> list[float]:
         try:
-            return [float(take()) for _ in range(n)]
+            return [float(self.take()) for _ in range(n)]
         except ValueError:
-            raise bad(f"expected {n} numbers near token {i}") from None
+            raise self.bad(f"expected {n} numbers near token {self.i}") from None
 
-    if take() != "HIERARCHY":
-        raise bad("it must start with HIERARCHY")
+
+def _read_hierarchy(tok: _Tokens) -> tuple[list[str], list[int], list[list[float]], list[list[str]]]:
+    """The ``HIERARCHY`` section: joint names, parents, offsets and channel lists, depth first."""
+    if tok.take() != "HIERARCHY":
+        raise tok.bad("it must start with HIERARCHY")
     jnames, parents, offsets, channels = [], [], [], []
     stack: list[int] = []
-    kind = take()
-    if kind != "ROOT":
-        raise bad("expected ROOT")
-    pending = ("joint", take())
+    if tok.take() != "ROOT":
+        raise tok.bad("expected ROOT")
+    pending = ("joint", tok.take())
     while True:
         if pending is not None:
             what, name = pending
             pending = None
-            if take() != "{":
-                raise bad(f"expected '{{' after {name}")
+            if tok.take() != "{":
+                raise tok.bad(f"expected '{{' after {name}")
             if what == "end":
-                if take() != "OFFSET":
-                    raise bad("End Site without OFFSET")
-                floats(3)
-                if take() != "}":
-                    raise bad("End Site not closed")
+                _read_end_site(tok)
                 continue
-            if take() != "OFFSET":
-                raise bad(f"joint {name} has no OFFSET")
-            j = len(jnames)
-            jnames.append(name)
+            offset, chans = _read_joint(tok, name)
             parents.append(stack[-1] if stack else -1)
-            offsets.append(floats(3))
-            if take() != "CHANNELS":
-                raise bad(f"joint {name} has no CHANNELS")
-            try:
-                n = int(take())
-            except ValueError:
-                raise bad(f"joint {name}: channel count is not a number") from None
-            channels.append([take() for _ in range(n)])
-            stack.append(j)
+            stack.append(len(jnames))
+            jnames.append(name)
+            offsets.append(offset)
+            channels.append(chans)
             continue
-        t = take()
+        t = tok.take()
         if t == "JOINT":
-            pending = ("joint", take())
+            pending = ("joint", tok.take())
         elif t == "End":
-            take()  # "Site"
+            tok.take()  # "Site"
             pending = ("end", None)
         elif t == "}":
             if not stack:
-                raise bad("unbalanced '}'")
+                raise tok.bad("unbalanced '}'")
             stack.pop()
             if not stack:
                 break
         else:
-            raise bad(f"unexpected token {t!r} in HIERARCHY")
-    if take() != "MOTION" or take() != "Frames:":
-        raise bad("expected 'MOTION' and 'Frames:' after the hierarchy")
-    try:
-        T = int(take())
-        if take() != "Frame" or take() != "Time:":
-            raise bad("expected 'Frame Time:'")
-        frame_time = float(take())
-    except ValueError:
-        raise bad("Frames / Frame Time are not numbers") from None
-    if frame_time <= 0:
-        raise bad(f"Frame Time must be positive, got {frame_time}")
-    width = sum(len(c) for c in channels)
-    data = np.array(tok[i:i + T * width], dtype=np.float64) if T * width else np.zeros(0)
-    if data.size != T * width:
-        raise bad(f"MOTION holds {data.size} numbers, expected {T} frames x {width} channels")
-    data = torch.from_numpy(data.reshape(T, width))
+            raise tok.bad(f"unexpected token {t!r} in HIERARCHY")
+    return jnames, parents, offsets, channels
 
-    J = len(jnames)
-    s = _UNITS[unit]
+
+def _read_joint(tok: _Tokens, name: str) -> tuple[list[float], list[str]]:
+    """A ``ROOT`` / ``JOINT`` block's head, after its ``{``: ``OFFSET x y z`` and ``CHANNELS n ...``."""
+    if tok.take() != "OFFSET":
+        raise tok.bad(f"joint {name} has no OFFSET")
+    offset = tok.floats(3)
+    if tok.take() != "CHANNELS":
+        raise tok.bad(f"joint {name} has no CHANNELS")
+    try:
+        n = int(tok.take())
+    except ValueError:
+        raise tok.bad(f"joint {name}: channel count is not a number") from None
+    return offset, [tok.take() for _ in range(n)]
+
+
+def _read_end_site(tok: _Tokens) -> None:
+    """An ``End Site`` block, after its ``{``: its OFFSET is read and dropped (the leaf has no channels)."""
+    if tok.take() != "OFFSET":
+        raise tok.bad("End Site without OFFSET")
+    tok.floats(3)
+    if tok.take() != "}":
+        raise tok.bad("End Site not closed")
+
+
+def _read_motion(tok: _Tokens, width: int) -> tuple[float, torch.Tensor]:
+    """The ``MOTION`` section: ``(Frame Time, (T, width) channel values)``."""
+    if tok.take() != "MOTION" or tok.take() != "Frames:":
+        raise tok.bad("expected 'MOTION' and 'Frames:' after the hierarchy")
+    try:
+        T = int(tok.take())
+        if tok.take() != "Frame" or tok.take() != "Time:":
+            raise tok.bad("expected 'Frame Time:'")
+        frame_time = float(tok.take())
+    except ValueError:
+        raise tok.bad("Frames / Frame Time are not numbers") from None
+    if frame_time <= 0:
+        raise tok.bad(f"Frame Time must be positive, got {frame_time}")
+    data = np.array(tok.tok[tok.i:tok.i + T * width], dtype=np.float64) if T * width else np.zeros(0)
+    if data.size != T * width:
+        raise tok.bad(f"MOTION holds {data.size} numbers, expected {T} frames x {width} channels")
+    return frame_time, torch.from_numpy(data.reshape(T, width))
+
+
+def _channels_to_rotations(tok: _Tokens, jnames: list[str], channels: list[list[str]], data: torch.Tensor,
+                           s: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(T, J, 3, 3)`` joint rotations from each joint's Euler channels (in its own order) and ``(T, 3)``
+    root translation from the root's position channels, in metres (``s`` file units per metre)."""
+    T, J = data.shape[0], len(jnames)
     R = torch.eye(3, dtype=torch.float64).repeat(T, J, 1, 1)
     trans = torch.zeros(T, 3, dtype=torch.float64)
     col = 0
@@ -295,30 +333,27 @@ def read_bvh(path, unit: str = "m", names=JOINT_NAMES):
         for c in ch:
             if c.endswith("position"):
                 if j != 0:
-                    raise bad(f"position channels on non-root joint {jnames[j]} are not supported")
+                    raise tok.bad(f"position channels on non-root joint {jnames[j]} are not supported")
                 trans[:, "XYZ".index(c[0].upper())] = data[:, col] / s
             elif c.endswith("rotation"):
                 rot_axes += c[0].upper()
                 rot_cols.append(col)
             else:
-                raise bad(f"unknown channel {c!r}")
+                raise tok.bad(f"unknown channel {c!r}")
             col += 1
         if rot_axes:
             if len(rot_axes) != 3 or set(rot_axes) != set("XYZ"):
-                raise bad(f"joint {jnames[j]} must have 3 rotation channels X, Y, Z, got {rot_axes}")
+                raise tok.bad(f"joint {jnames[j]} must have 3 rotation channels X, Y, Z, got {rot_axes}")
             R[:, j] = euler_to_matrix(torch.deg2rad(data[:, rot_cols]), rot_axes)
-    offsets = torch.tensor(offsets, dtype=torch.float64) / s
-    pose = matrix_to_axis_angle(R)
-    fps = 1.0 / frame_time
-    if abs(fps - round(fps)) < 1e-6 * fps:  # Frame Time is written rounded; 1 / 0.0333333333 is 30
-        fps = float(round(fps))
+    return R, trans
 
-    if sorted(jnames) == sorted(names) and list(jnames) != list(names):
-        perm = [jnames.index(n) for n in names]  # file order -> requested order
-        inv = {old: new for new, old in enumerate(perm)}
-        parents = [inv[parents[old]] if parents[old] >= 0 else -1 for old in perm]
-        jnames, offsets, pose = list(names), offsets[perm], pose[:, perm]
-    return jnames, parents, offsets.float(), fps, pose.float(), trans.float()
+
+def _in_order(names, jnames, parents, offsets, pose):
+    """The file's joints put in the order of ``names`` (the same set): names, parents, offsets, pose."""
+    perm = [jnames.index(n) for n in names]  # file order -> requested order
+    inv = {old: new for new, old in enumerate(perm)}
+    parents = [inv[parents[old]] if parents[old] >= 0 else -1 for old in perm]
+    return list(names), parents, offsets[perm], pose[:, perm]
 
 
 # -------------------------------------------------------------------------------------------------- GLB
@@ -400,29 +435,54 @@ def write_glb(path, pose, trans=None, fps: float = 30.0, body=None, mode: str = 
     if body is None:
         from .body import load_body  # body is a lower layer; imported here so BVH export needs no mesh
         body = load_body()
-    T = pose.shape[0]
     if mode == "frames":
-        import trimesh
-        scene = trimesh.Scene()
-        for t in range(T):
-            scene.add_geometry(body.mesh(pose[t].float(), trans[t].float()), geom_name=f"frame_{t:04d}",
-                               node_name=f"frame_{t:04d}")
-        scene.metadata["fps"] = fps
-        data = scene.export(file_type="glb")
+        data = _frames_glb(pose, trans, fps, body)
         return atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
 
     with torch.no_grad():
         rest = body.forward(torch.zeros(NUM_JOINTS, 3, dtype=torch.float64))
-    rest_v = rest.vertices.double().numpy()
     rest_j = rest.joints.double()                    # (24, 3) rest joints: the bind pose, pelvis at its origin
     offsets = rest_j.clone()
     offsets[1:] = rest_j[1:] - rest_j[PARENTS[1:]]
-    V = rest_v.shape[0]
-    buf = _Buffer()
+    buf = _Buffer()                                  # the accessors below are added in the file's order
+    primitive = _skinned_primitive(buf, body, rest.vertices.double().numpy())
+    skin = _skin(buf, rest_j)
+    samplers, channels = _animation(buf, pose, trans, offsets, fps)
+    gltf = {
+        "asset": {"version": "2.0", "generator": "oohmg_lite.export", "extras": {"fps": fps, "frames": pose.shape[0]}},
+        "scene": 0,
+        "scenes": [{"nodes": [0, NUM_JOINTS]}],
+        "nodes": _joint_nodes(names, offsets) + [{"name": getattr(body, "name", "body"), "mesh": 0, "skin": 0}],
+        "meshes": [{"name": getattr(body, "name", "body"), "primitives": [primitive]}],
+        "materials": [{"name": "skin", "pbrMetallicRoughness": {"baseColorFactor": [1, 1, 1, 1],
+                                                                "metallicFactor": 0.0, "roughnessFactor": 0.8}}],
+        "skins": [skin],
+        "animations": [{"name": "motion", "samplers": samplers, "channels": channels}],
+        "accessors": buf.accessors,
+        "bufferViews": buf.views,
+        "buffers": [{"byteLength": len(buf.blob) + (-len(buf.blob) % 4)}],
+    }
+    data = _pack_glb(gltf, bytes(buf.blob))
+    return atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
 
+
+def _frames_glb(pose: torch.Tensor, trans: torch.Tensor, fps: float, body) -> bytes:
+    """``mode="frames"``: a GLB of one static mesh node per frame, written by trimesh."""
+    import trimesh
+    scene = trimesh.Scene()
+    for t in range(pose.shape[0]):
+        scene.add_geometry(body.mesh(pose[t].float(), trans[t].float()), geom_name=f"frame_{t:04d}",
+                           node_name=f"frame_{t:04d}")
+    scene.metadata["fps"] = fps
+    return scene.export(file_type="glb")
+
+
+def _skinned_primitive(buf: _Buffer, body, rest_v: np.ndarray) -> dict:
+    """The mesh primitive in the rest pose: positions, normals, 4 joint influences per vertex, colours
+    (when the body has them) and triangle indices."""
     import trimesh  # only for the rest mesh's vertex normals
     normals = trimesh.Trimesh(rest_v, body.faces, process=False).vertex_normals
-    jidx, jw = _skin_weights(body, V)
+    jidx, jw = _skin_weights(body, rest_v.shape[0])
     attrs = {"POSITION": buf.add(rest_v, "VEC3", _FLOAT, _ARRAY_BUFFER, minmax=True),
              "NORMAL": buf.add(normals, "VEC3", _FLOAT, _ARRAY_BUFFER),
              "JOINTS_0": buf.add(jidx, "VEC4", _UBYTE, _ARRAY_BUFFER),
@@ -431,11 +491,20 @@ def write_glb(path, pose, trans=None, fps: float = 30.0, body=None, mode: str = 
         attrs["COLOR_0"] = buf.add(np.asarray(body.vertex_colors, np.uint8), "VEC4", _UBYTE, _ARRAY_BUFFER,
                                    normalized=True)
     indices = buf.add(np.asarray(body.faces).reshape(-1), "SCALAR", _UINT, _ELEMENT_ARRAY_BUFFER)
-    # The bind pose has identity rotations, so each inverse bind matrix only undoes the joint's position.
+    return {"attributes": attrs, "indices": indices, "material": 0, "mode": 4}
+
+
+def _skin(buf: _Buffer, rest_j: torch.Tensor) -> dict:
+    """The skin: the 24 joint nodes and their inverse bind matrices. The bind pose has identity rotations,
+    so each inverse bind matrix only undoes the joint's rest position ``rest_j (24, 3)``."""
     ibm = np.tile(np.eye(4), (NUM_JOINTS, 1, 1))
     ibm[:, :3, 3] = -rest_j.numpy()
     ibm_acc = buf.add(ibm.transpose(0, 2, 1).reshape(NUM_JOINTS, 16), "MAT4", _FLOAT)  # column-major
+    return {"name": "smpl24", "joints": list(range(NUM_JOINTS)), "skeleton": 0, "inverseBindMatrices": ibm_acc}
 
+
+def _joint_nodes(names: list[str], offsets: torch.Tensor) -> list[dict]:
+    """Nodes 0-23: the joint hierarchy (``skeleton.PARENTS``), each at its rest offset from its parent."""
     kids = _children(PARENTS)
     nodes = []
     for j in range(NUM_JOINTS):
@@ -443,10 +512,14 @@ def write_glb(path, pose, trans=None, fps: float = 30.0, body=None, mode: str = 
         if kids[j]:
             node["children"] = kids[j]
         nodes.append(node)
-    nodes.append({"name": getattr(body, "name", "body"), "mesh": 0, "skin": 0})  # node 24
+    return nodes
 
-    # Animation: sampler k drives joint k's rotation; the last one the pelvis translation.
-    times = buf.add(np.arange(T, dtype=np.float32) / np.float32(fps), "SCALAR", _FLOAT, minmax=True)
+
+def _animation(buf: _Buffer, pose: torch.Tensor, trans: torch.Tensor, offsets: torch.Tensor,
+               fps: float) -> tuple[list[dict], list[dict]]:
+    """The animation's samplers and channels: sampler k drives joint k's rotation, the last one the pelvis
+    translation, all keyed at ``t / fps`` seconds."""
+    times = buf.add(np.arange(pose.shape[0], dtype=np.float32) / np.float32(fps), "SCALAR", _FLOAT, minmax=True)
     quats = _xyzw(axis_angle_to_matrix(pose))        # (T, 24, 4)
     samplers, channels = [], []
     for j in range(NUM_JOINTS):
@@ -455,25 +528,7 @@ def write_glb(path, pose, trans=None, fps: float = 30.0, body=None, mode: str = 
     root_t = (trans + offsets[0]).numpy()
     samplers.append({"input": times, "output": buf.add(root_t, "VEC3", _FLOAT), "interpolation": "LINEAR"})
     channels.append({"sampler": NUM_JOINTS, "target": {"node": 0, "path": "translation"}})
-
-    gltf = {
-        "asset": {"version": "2.0", "generator": "oohmg_lite.export", "extras": {"fps": fps, "frames": T}},
-        "scene": 0,
-        "scenes": [{"nodes": [0, NUM_JOINTS]}],
-        "nodes": nodes,
-        "meshes": [{"name": getattr(body, "name", "body"),
-                    "primitives": [{"attributes": attrs, "indices": indices, "material": 0, "mode": 4}]}],
-        "materials": [{"name": "skin", "pbrMetallicRoughness": {"baseColorFactor": [1, 1, 1, 1],
-                                                                "metallicFactor": 0.0, "roughnessFactor": 0.8}}],
-        "skins": [{"name": "smpl24", "joints": list(range(NUM_JOINTS)), "skeleton": 0,
-                   "inverseBindMatrices": ibm_acc}],
-        "animations": [{"name": "motion", "samplers": samplers, "channels": channels}],
-        "accessors": buf.accessors,
-        "bufferViews": buf.views,
-        "buffers": [{"byteLength": len(buf.blob) + (-len(buf.blob) % 4)}],
-    }
-    data = _pack_glb(gltf, bytes(buf.blob))
-    return atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
+    return samplers, channels
 
 
 def _pack_glb(gltf: dict, blob: bytes) -> bytes:

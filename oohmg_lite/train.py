@@ -21,9 +21,9 @@ not have to think about:
 
 Around the loop, what every stage's ``train_X`` would otherwise write again: ``resolve_device``,
 ``holdout_split`` and ``recall_at`` (the held-out split and the Recall@K a stage reports on it),
-``torch_threads``, ``log_interval``, and ``asset_name`` (whether and under which name a file goes into the
-assets manifest). ``save_weights`` / ``load_weights`` ship the final weights: ``state_dict`` (float32) +
-config + metadata.
+``preset`` (a config, or the name of its lite / paper preset), ``torch_threads``, ``log_interval``, and
+``asset_name`` (whether and under which name a file goes into the assets manifest). ``save_weights`` /
+``load_weights`` ship the final weights: ``state_dict`` (float32) + config + metadata.
 """
 from __future__ import annotations
 
@@ -62,6 +62,11 @@ def seed_everything(seed: int) -> None:
 def _mix(*ints: int) -> int:
     """A well-spread 63-bit seed from a few integers (nearby steps give unrelated streams)."""
     return int(np.random.SeedSequence([int(i) % 2**63 for i in ints]).generate_state(1, np.uint64)[0] >> 1)
+
+
+# The third integer given to _mix tells fit's two streams of a step apart: the generator batch_fn draws the
+# global batch from, and the global RNG (dropout) of each rank.
+BATCH_STREAM, MODEL_STREAM = 0, 1
 
 
 def get_dist() -> tuple[int, int]:
@@ -282,59 +287,20 @@ def fit(model: nn.Module,
       from ``(seed, step, rank)`` each step; the caller's global RNG state is restored on return.
     """
     ckpt_every = CKPT_EVERY if ckpt_every is None else ckpt_every
-    if steps < 1 or batch_size < 1 or not 0 < lr < math.inf or log_every < 1 or ckpt_every < 1:
-        raise OohmgError(f"fit needs steps, batch_size, log_every, ckpt_every >= 1 and lr > 0; got steps={steps}, "
-                         f"batch_size={batch_size}, lr={lr}, log_every={log_every}, ckpt_every={ckpt_every}")
-    rank, world = get_dist()
-    device = resolve_device(device, model, world)
+    _check_fit_settings(steps, batch_size, lr, log_every, ckpt_every)
+    device = resolve_device(device, model, get_dist()[1])
     rank, world = init_distributed(device)
     if batch_size % world:
         raise OohmgError(f"batch_size={batch_size} must be a multiple of the {world} processes")
     config = as_plain(config)
     settings = {"steps": steps, "lr": lr, "batch_size": batch_size, "weight_decay": weight_decay,
                 "grad_clip": grad_clip, "seed": seed}
-
     model.to(device)
-    params = [p for p in model.parameters() if p.requires_grad]
-    if not params:
-        raise OohmgError("fit: the model has no trainable parameters")
-    opt = torch.optim.AdamW(params, lr=lr, weight_decay=weight_decay)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=steps)
-    history: dict[str, list] = {"step": [], "loss": [], "lr": []}
-    start = 0
-
+    params, opt, sched = _optimiser(model, lr, weight_decay, steps)
+    start, history = 0, {"step": [], "loss": [], "lr": []}
     if ckpt_path is not None and resume and Path(ckpt_path).exists():
-        ck = load_checkpoint(ckpt_path)
-        if not isinstance(ck, dict) or ck.get("format") != CKPT_FORMAT:
-            raise OohmgError(f"{ckpt_path} is not a training checkpoint of oohmg_lite.train.fit; "
-                             f"delete it or pass resume=False")
-        diff = {k: (ck["settings"].get(k), v) for k, v in settings.items() if ck["settings"].get(k) != v}
-        if config is not None and ck.get("config") is not None:
-            diff.update(_config_diff(ck["config"], config))
-        if diff:
-            said = ", ".join(f"{k}: checkpoint {a} vs now {b}" for k, (a, b) in diff.items())
-            raise OohmgError(f"{ckpt_path} was made with other settings ({said}); use the same settings, "
-                             f"delete the checkpoint to start over, use another ckpt_path, or resume=False")
-        load_state(model, ck["model"], f"checkpoint {ckpt_path}")
-        try:
-            opt.load_state_dict(ck["optimizer"])
-            sched.load_state_dict(ck["scheduler"])
-        except (ValueError, KeyError, RuntimeError) as e:
-            raise OohmgError(f"checkpoint {ckpt_path} has an optimiser state that does not fit this model: "
-                             f"{str(e).splitlines()[0][:200]}") from None
-        start, history = int(ck["step"]), ck["history"]
-
-    def save(step: int) -> None:
-        if ckpt_path is not None and rank == 0:
-            atomic_save({"format": CKPT_FORMAT, "model": _unwrap(model).state_dict(),
-                         "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "step": step,
-                         "settings": settings, "config": config, "history": history}, ckpt_path)
-
-    net = model
-    if world > 1:
-        net = nn.parallel.DistributedDataParallel(
-            model, device_ids=[device.index] if device.type == "cuda" else None,
-            find_unused_parameters=find_unused_parameters)
+        start, history = _resume(ckpt_path, model, opt, sched, settings, config)
+    net = _data_parallel(model, device, world, find_unused_parameters)
 
     from tqdm.auto import tqdm  # imported here: importing the library should not pull in a progress bar
     bar = tqdm(total=steps, initial=start, desc=desc, disable=not (progress and rank == 0), dynamic_ncols=True)
@@ -342,51 +308,23 @@ def fit(model: nn.Module,
     model.train()
     sums: dict[str, torch.Tensor] = {}
     count = 0
-    cuda_devices = [device.index if device.index is not None else torch.cuda.current_device()] \
-        if device.type == "cuda" else []
     try:
-        with torch.random.fork_rng(devices=cuda_devices):
+        with torch.random.fork_rng(devices=_cuda_devices(device)):
             for step in range(start, steps):
-                gen = torch.Generator().manual_seed(_mix(seed, step, 0))
+                gen = torch.Generator().manual_seed(_mix(seed, step, BATCH_STREAM))
                 batch = to_device(shard(batch_fn(step, batch_size, gen), rank, world), device)
-                torch.manual_seed(_mix(seed, step, 1, rank))
-
-                out = loss_fn(net, batch)
-                loss, logs = out if isinstance(out, tuple) else (out, {})
-                if not isinstance(loss, torch.Tensor) or loss.dim() != 0:
-                    raise OohmgError("loss_fn must return a scalar tensor (or (scalar tensor, dict of logs))")
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                if grad_clip is not None:
-                    nn.utils.clip_grad_norm_(params, grad_clip)
-                opt.step()
-                sched.step()
-
-                for k, v in {"loss": loss, **logs}.items():
-                    v = torch.as_tensor(v.detach() if isinstance(v, torch.Tensor) else v,
-                                        dtype=torch.float64, device=device)
-                    sums[k] = sums[k] + v if k in sums else v
+                torch.manual_seed(_mix(seed, step, MODEL_STREAM, rank))
+                logs = _optimiser_step(net, batch, loss_fn, opt, sched, params, grad_clip)
+                _accumulate(sums, logs, device)
                 count += 1
                 done = step + 1
                 bar.update(1)
                 if done % log_every == 0 or done == steps:
-                    keys = sorted(sums)
-                    vals = torch.stack([sums[k] for k in keys]) / count
-                    if world > 1:  # the mean over ranks of equal-sized slices is the global mean
-                        dist.all_reduce(vals)
-                        vals /= world
-                    row = dict(zip(keys, vals.tolist()))
-                    if not math.isfinite(row["loss"]):
-                        raise OohmgError(f"the loss became {row['loss']} by step {done}: training diverged; "
-                                         f"try a lower lr (now {lr}) or grad_clip")
-                    history["step"].append(done)
-                    history["lr"].append(opt.param_groups[0]["lr"])
-                    for k, v in row.items():
-                        history.setdefault(k, []).append(v)
+                    row = _history_row(history, sums, count, world, done, opt.param_groups[0]["lr"], lr)
                     bar.set_postfix(loss=f"{row['loss']:.4g}")
                     sums, count = {}, 0
                 if done % ckpt_every == 0 or done == steps:
-                    save(done)
+                    _save_checkpoint(ckpt_path, rank, model, opt, sched, done, settings, config, history)
                 # after the save, so that a callback that stops the run (raises) loses nothing
                 if callback is not None and history["step"] and history["step"][-1] == done:
                     callback(done, model, {k: v[-1] for k, v in history.items() if v})
@@ -396,8 +334,130 @@ def fit(model: nn.Module,
     return history
 
 
+def _check_fit_settings(steps: int, batch_size: int, lr: float, log_every: int, ckpt_every: int) -> None:
+    """Refuse a run whose counts are below one or whose learning rate is not a positive number."""
+    if steps < 1 or batch_size < 1 or not 0 < lr < math.inf or log_every < 1 or ckpt_every < 1:
+        raise OohmgError(f"fit needs steps, batch_size, log_every, ckpt_every >= 1 and lr > 0; got steps={steps}, "
+                         f"batch_size={batch_size}, lr={lr}, log_every={log_every}, ckpt_every={ckpt_every}")
+
+
+def _optimiser(model: nn.Module, lr: float, weight_decay: float, steps: int):
+    """The supplementary's optimiser: ``(params, AdamW, CosineAnnealingLR(T_max=steps))`` on the trainable
+    parameters."""
+    params = [p for p in model.parameters() if p.requires_grad]
+    if not params:
+        raise OohmgError("fit: the model has no trainable parameters")
+    opt = torch.optim.AdamW(params, lr=lr, weight_decay=weight_decay)
+    return params, opt, torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=steps)
+
+
+def _resume(ckpt_path, model: nn.Module, opt, sched, settings: dict, config: Any) -> tuple[int, dict]:
+    """Resuming: load a ``fit`` checkpoint made with the same settings and config into ``model``, ``opt``
+    and ``sched``; return ``(its step, its history)``."""
+    ck = load_checkpoint(ckpt_path)
+    if not isinstance(ck, dict) or ck.get("format") != CKPT_FORMAT:
+        raise OohmgError(f"{ckpt_path} is not a training checkpoint of oohmg_lite.train.fit; "
+                         f"delete it or pass resume=False")
+    diff = {k: (ck["settings"].get(k), v) for k, v in settings.items() if ck["settings"].get(k) != v}
+    if config is not None and ck.get("config") is not None:
+        diff.update(_config_diff(ck["config"], config))
+    if diff:
+        said = ", ".join(f"{k}: checkpoint {a} vs now {b}" for k, (a, b) in diff.items())
+        raise OohmgError(f"{ckpt_path} was made with other settings ({said}); use the same settings, "
+                         f"delete the checkpoint to start over, use another ckpt_path, or resume=False")
+    load_state(model, ck["model"], f"checkpoint {ckpt_path}")
+    try:
+        opt.load_state_dict(ck["optimizer"])
+        sched.load_state_dict(ck["scheduler"])
+    except (ValueError, KeyError, RuntimeError) as e:
+        raise OohmgError(f"checkpoint {ckpt_path} has an optimiser state that does not fit this model: "
+                         f"{str(e).splitlines()[0][:200]}") from None
+    return int(ck["step"]), ck["history"]
+
+
+def _save_checkpoint(ckpt_path, rank: int, model: nn.Module, opt, sched, step: int, settings: dict,
+                     config: Any, history: dict) -> None:
+    """Checkpointing: rank 0 writes weights, optimiser, scheduler, step and history atomically (no RNG
+    state: every step reseeds from ``(seed, step)``)."""
+    if ckpt_path is not None and rank == 0:
+        atomic_save({"format": CKPT_FORMAT, "model": _unwrap(model).state_dict(),
+                     "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "step": step,
+                     "settings": settings, "config": config, "history": history}, ckpt_path)
+
+
+def _data_parallel(model: nn.Module, device: torch.device, world: int, find_unused_parameters: bool) -> nn.Module:
+    """The module the loss calls: ``model`` itself in one process, its ``DistributedDataParallel`` wrapper
+    under torchrun (which averages the gradients over ranks)."""
+    if world == 1:
+        return model
+    return nn.parallel.DistributedDataParallel(
+        model, device_ids=[device.index] if device.type == "cuda" else None,
+        find_unused_parameters=find_unused_parameters)
+
+
+def _cuda_devices(device: torch.device) -> list[int]:
+    """The CUDA devices whose RNG ``fit`` forks (so that the caller's CUDA generator is restored too)."""
+    if device.type != "cuda":
+        return []
+    return [device.index if device.index is not None else torch.cuda.current_device()]
+
+
+def _optimiser_step(net: nn.Module, batch: Any, loss_fn: Callable, opt, sched, params: list,
+                    grad_clip: float | None) -> dict:
+    """One step of gradient descent on ``loss_fn(net, batch)``: backward, clip, AdamW, scheduler; returns
+    ``{"loss": loss, **logs}``."""
+    out = loss_fn(net, batch)
+    loss, logs = out if isinstance(out, tuple) else (out, {})
+    if not isinstance(loss, torch.Tensor) or loss.dim() != 0:
+        raise OohmgError("loss_fn must return a scalar tensor (or (scalar tensor, dict of logs))")
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    if grad_clip is not None:
+        nn.utils.clip_grad_norm_(params, grad_clip)
+    opt.step()
+    sched.step()
+    return {"loss": loss, **logs}
+
+
+def _accumulate(sums: dict, logs: dict, device: torch.device) -> None:
+    """Add a step's logs to the running float64 sums (kept on ``device``: no sync until a history row)."""
+    for k, v in logs.items():
+        v = torch.as_tensor(v.detach() if isinstance(v, torch.Tensor) else v, dtype=torch.float64, device=device)
+        sums[k] = sums[k] + v if k in sums else v
+
+
+def _history_row(history: dict, sums: dict, count: int, world: int, done: int, lr_now: float,
+                 lr: float) -> dict:
+    """A history row: the means of ``sums`` over ``count`` steps and all ranks, appended to ``history``
+    at step ``done``; a loss that is no longer finite is an ``OohmgError``."""
+    keys = sorted(sums)
+    vals = torch.stack([sums[k] for k in keys]) / count
+    if world > 1:  # the mean over ranks of equal-sized slices is the global mean
+        dist.all_reduce(vals)
+        vals /= world
+    row = dict(zip(keys, vals.tolist()))
+    if not math.isfinite(row["loss"]):
+        raise OohmgError(f"the loss became {row['loss']} by step {done}: training diverged; "
+                         f"try a lower lr (now {lr}) or grad_clip")
+    history["step"].append(done)
+    history["lr"].append(lr_now)
+    for k, v in row.items():
+        history.setdefault(k, []).append(v)
+    return row
+
+
 # ----------------------------------------------------------------------------------------------------
 # Around the loop: what every stage's train_X does besides fit
+
+def preset(cls: type, config: Any, stage: str) -> Any:
+    """A stage's config: ``config`` itself, or ``cls.lite()`` / ``cls.paper()`` when it names one of the
+    two presets; any other string is an ``OohmgError`` naming the ``stage``."""
+    if not isinstance(config, str):
+        return config
+    if config not in ("lite", "paper"):
+        raise OohmgError(f"unknown {stage} config {config!r}: use 'lite' or 'paper'")
+    return getattr(cls, config)()
+
 
 @contextlib.contextmanager
 def torch_threads(n: int):

@@ -285,6 +285,26 @@ def test_recall_at_counts_and_breaks_ties_at_random_in_expectation():
     assert train.recall_at(torch.ones(4, 4), (1, 2), name="top") == {"top1": 0.25, "top2": 0.5}
 
 
+def test_preset_takes_a_config_or_the_name_of_a_preset():
+    @dataclasses.dataclass
+    class Cfg:
+        size: int = 3
+
+        @classmethod
+        def paper(cls):
+            return cls()
+
+        @classmethod
+        def lite(cls):
+            return cls(size=1)
+
+    assert train.preset(Cfg, "lite", "toy") == Cfg(1) and train.preset(Cfg, "paper", "toy") == Cfg(3)
+    given = Cfg(7)
+    assert train.preset(Cfg, given, "toy") is given and train.preset(Cfg, None, "toy") is None
+    with pytest.raises(OohmgError, match="unknown toy config 'big': use 'lite' or 'paper'"):
+        train.preset(Cfg, "big", "toy")
+
+
 def test_torch_threads_restores_the_callers_count():
     was = torch.get_num_threads()
     with train.torch_threads(1):
