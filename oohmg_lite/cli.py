@@ -15,6 +15,7 @@ from pathlib import Path
 
 from .errors import OohmgError
 from .eval.methods import POSE_METHODS, pose_generator
+from .motion_features import FPS
 
 
 class _Parser(argparse.ArgumentParser):
@@ -207,7 +208,7 @@ def cmd_pose(a) -> None:
 # --- motion ----------------------------------------------------------------------------------------
 
 MOTION_METHODS = ("oohmg", "interpolation", "matching-window")
-MODEL_FPS = 20.0  # the shipped motion model's frame rate; other --fps values are resampled from it
+MODEL_FPS = FPS  # the motion model's frame rate; other --fps values are resampled from it
 
 
 def _parse_keys(keys: list[str], frames: int) -> list[tuple[int, str]]:

@@ -37,7 +37,7 @@ from .rotations import (axis_angle_to_matrix, matrix_to_axis_angle, matrix_to_ro
 from .skeleton import NUM_BODY_JOINTS, NUM_JOINTS, PELVIS_HEIGHT, forward_kinematics, rest_joints
 
 # The motion model's frame rate; the DeepMimic clips (30 fps) are resampled to it. The supplementary gives
-# none (shared/paper-notes.md); 20 fps is that of HumanML3D, on which the paper evaluates its motions.
+# none; 20 fps is that of HumanML3D, on which the paper evaluates its motions.
 FPS = 20.0
 
 BODY = slice(0, 126)

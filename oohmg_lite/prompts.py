@@ -20,6 +20,7 @@ from typing import Callable, Sequence
 import torch
 
 from .errors import OohmgError
+from .motion_features import FPS
 from .skeleton import NUM_BODY_JOINTS, NUM_JOINTS, full_pose
 from .texts import check_texts
 
@@ -53,7 +54,7 @@ class PosePrompt:
 
     length: int
     keys: dict[int, Key] = field(default_factory=dict)
-    fps: float = 20.0
+    fps: float = FPS
 
     def __post_init__(self):
         if not isinstance(self.length, int) or self.length < 2:
@@ -154,7 +155,7 @@ def _resolve(items: Sequence, generator: PosesOfTexts | None) -> list[Key]:
 
 # ------------------------------------------------------------------------------------------- constructors
 def from_keys(keys: Sequence[tuple[int, object]], T: int = 60, generator: PosesOfTexts | None = None,
-              fps: float = 20.0) -> PosePrompt:
+              fps: float = FPS) -> PosePrompt:
     """A prompt from ``[(frame, pose or text), ...]``; frames must be distinct and in ``[0, T)``."""
     if not isinstance(T, int) or T < 2:
         raise OohmgError(f"a prompt needs at least 2 frames, got T={T!r}")
@@ -169,7 +170,7 @@ def from_keys(keys: Sequence[tuple[int, object]], T: int = 60, generator: PosesO
     return PosePrompt(T, dict(zip(frames, resolved)), fps)
 
 
-def pose_prompt(pose_or_text, T: int = 60, generator: PosesOfTexts | None = None, fps: float = 20.0) -> PosePrompt:
+def pose_prompt(pose_or_text, T: int = 60, generator: PosesOfTexts | None = None, fps: float = FPS) -> PosePrompt:
     """The paper's default prompt: one pose (or a text's generated pose) in the middle, frame ``T // 2``."""
     if not isinstance(T, int) or T < 2:
         raise OohmgError(f"a prompt needs at least 2 frames, got T={T!r}")
@@ -177,7 +178,7 @@ def pose_prompt(pose_or_text, T: int = 60, generator: PosesOfTexts | None = None
 
 
 def fore_middle_post(fore, middle, post, T: int = 60, generator: PosesOfTexts | None = None,
-                     fps: float = 20.0) -> PosePrompt:
+                     fps: float = FPS) -> PosePrompt:
     """Three poses (or texts) steering the motion: fore at ``round(T / 6)``, middle at ``T // 2``, post at
     ``round(5 T / 6)`` (frames 10, 30, 50 of 60): evenly spread, a sixth of the clip from each end so
     that the generator still has frames to move into the first pose and out of the last."""

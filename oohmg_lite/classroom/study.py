@@ -32,6 +32,7 @@ from typing import Sequence
 import torch
 
 from ..errors import OohmgError
+from ..motion_features import FPS
 from .study_answers import (AnswerFile, answer_files, answered_questions, answers_path, append_answer,
                             read_answers, simulate_class, simulate_participant)
 from .study_questions import (CRITERIA, KINDS, QUERIES, RECORD_VERSION, StudyQuestion, check_ranks, make_answer,
@@ -131,7 +132,7 @@ def default_motion_methods(names: Sequence[str] = STUDY_MOTION_METHODS) -> dict:
     from .. import text2motion
     from ..teacher import load_bank, load_teacher
 
-    fps = 20.0
+    fps = FPS
     matching = None
 
     def _matching():
@@ -211,5 +212,5 @@ def _as_motion(x):
     """A ``(pose, trans)`` pair (the baselines' and metrics' interface) -> a ``text2motion.Motion``."""
     if isinstance(x, (tuple, list)) and len(x) == 2:
         from ..text2motion import Motion
-        return Motion(torch.as_tensor(x[0], dtype=torch.float32), torch.as_tensor(x[1], dtype=torch.float32), 20.0)
+        return Motion(torch.as_tensor(x[0], dtype=torch.float32), torch.as_tensor(x[1], dtype=torch.float32), FPS)
     return x

@@ -42,6 +42,7 @@ import torch
 import torch.nn.functional as F
 
 from ..errors import OohmgError
+from ..motion_features import FPS
 from ..rotations import (axis_angle_to_matrix, matrix_to_axis_angle, rotation_6d_to_axis_angle,
                         rotation_6d_to_matrix, slerp_matrix)
 from ..skeleton import NUM_BODY_JOINTS, NUM_JOINTS, PELVIS_HEIGHT, forward_kinematics, full_pose
@@ -332,7 +333,7 @@ class MatchingNearestWindow:
     starts above the origin. ``last_match`` records the clip, the frame and the distance (metres).
     """
 
-    def __init__(self, matching: Matching | None = None, clips=None, fps: float = 20.0):
+    def __init__(self, matching: Matching | None = None, clips=None, fps: float = FPS):
         from .. import data
 
         self._matching = matching
