@@ -315,10 +315,7 @@ def train_text2pose(config: Text2PoseConfig | str | None = None, mode: str | Non
     ``evaluate_generator`` into the report (``"pipeline"``: with the rendered CLIP score too). Runs under
     ``torchrun``.
     """
-    if isinstance(config, str):
-        if config not in ("lite", "paper"):
-            raise OohmgError(f"unknown text2pose config {config!r}: use 'lite' or 'paper'")
-        config = getattr(Text2PoseConfig, config)()
+    config = train.preset(Text2PoseConfig, config, "text2pose")
     config = Text2PoseConfig.quick() if quick else (config or Text2PoseConfig.lite())
     over = {k: v for k, v in {"mode": mode, "loss": loss, "lambda_l2": lambda_l2}.items() if v is not None}
     config = dataclasses.replace(config, **over).check()

@@ -32,7 +32,7 @@ from ..assets import asset_path, read_manifest
 from ..errors import OohmgError
 from ..skeleton import check_poses
 from ..teacher import unit_features as _feats
-from ..train import recall_at
+from ..train import preset, recall_at
 
 # The hand-written paraphrases: a shipped asset (hash-checked), which tests/data/paraphrases.jsonl links to.
 PARAPHRASES = "texts/paraphrases.jsonl"
@@ -62,10 +62,7 @@ def heldout_set(config="lite") -> tuple[torch.Tensor, list[str], np.ndarray]:
     strings it saw)."""
     from ..teacher_train import TeacherConfig, build_poses, make_captions, split
 
-    if isinstance(config, str):
-        if config not in ("lite", "paper"):
-            raise OohmgError(f"unknown teacher config {config!r}: use 'lite' or 'paper'")
-        config = getattr(TeacherConfig, config)()
+    config = preset(TeacherConfig, config, "teacher")
     poses, labels = build_poses(config)
     train_idx, val_idx = split(config, len(poses))
     _, _, keep, texts = make_captions(config, poses, labels, train_idx, val_idx)
