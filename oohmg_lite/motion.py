@@ -144,6 +144,15 @@ class MotionConfig:
 
 
 # -------------------------------------------------------------------------------------------------- models
+def _decoder_was_generator(module, state_dict, prefix, *_):
+    """Weights saved before the decoder had its name (the shipped lite ones) call it ``generator``: the
+    kit's word for the text-to-pose network and the callables that make poses, so the motion model's
+    half that writes the motion is its ``decoder``, as in any VAE."""
+    old = prefix + "generator."
+    for k in [k for k in state_dict if k.startswith(old)]:
+        state_dict[prefix + "decoder." + k[len(old):]] = state_dict.pop(k)
+
+
 class MaskedMotionModel(nn.Module):
     """Motion encoder + generator (supplementary Sec. 1). Works on features normalised by the training
     set's mean and std (buffers ``feat_mean`` / ``feat_std``, saved with the weights).
@@ -165,7 +174,7 @@ class MaskedMotionModel(nn.Module):
     half of the 15 clips being on the floor), and the output is as smooth as the interpolation it corrects.
     """
 
-    key_flags = 2  # extra generator inputs per frame: body known, root known
+    key_flags = 2  # extra decoder inputs per frame: body known, root known
 
     def __init__(self, config: MotionConfig | None = None):
         super().__init__()
@@ -173,12 +182,13 @@ class MaskedMotionModel(nn.Module):
         self.encoder = TransformerNet(NUM_FEATURES, c.latent_dim, c.hidden, c.layers, c.heads, c.dropout,
                                       max_len=c.window)
         self.dist_tokens = nn.Parameter(0.02 * torch.randn(2, c.hidden))
-        self.generator = TransformerNet(NUM_FEATURES + self.key_flags, NUM_FEATURES, c.hidden, c.layers,
-                                        c.heads, c.dropout, max_len=c.window)
+        self.decoder = TransformerNet(NUM_FEATURES + self.key_flags, NUM_FEATURES, c.hidden, c.layers,
+                                      c.heads, c.dropout, max_len=c.window)
         self.latent_proj = nn.Linear(c.latent_dim, c.hidden)
         self.mask_token = nn.Parameter(torch.zeros(NUM_FEATURES))
         self.register_buffer("feat_mean", torch.zeros(NUM_FEATURES))
         self.register_buffer("feat_std", torch.ones(NUM_FEATURES))
+        self.register_load_state_dict_pre_hook(_decoder_was_generator)
 
     # -- normalisation ----------------------------------------------------------------------------------------
     def set_normalisation(self, feats: torch.Tensor) -> None:
@@ -216,7 +226,7 @@ class MaskedMotionModel(nn.Module):
         defined[..., HEIGHT] = defined[..., HEIGHT] | has_body
         x_in = torch.where(defined, base, self.mask_token.to(x.dtype))
         flags = torch.stack([known[..., BODY].any(-1), known[..., ROOT].any(-1)], -1).to(x.dtype)
-        res = self.generator(torch.cat([x_in, flags], -1), prefix=self.latent_proj(z)[:, None], pad_mask=pad)[:, 1:]
+        res = self.decoder(torch.cat([x_in, flags], -1), prefix=self.latent_proj(z)[:, None], pad_mask=pad)[:, 1:]
         if self.config.residual_gate:  # the given channels stay exact at their keys and leave them smoothly
             g = key_bump(known[..., BODY].any(-1)).to(res.dtype)[..., None]
             gate = torch.ones_like(res)
@@ -306,7 +316,7 @@ class MotionVAE(MaskedMotionModel):
 
     def generate(self, z, x, known, pad=None, return_residual=False):
         x_in = torch.where(known, x, self.mask_token.to(x.dtype))
-        out = self.generator(x_in, prefix=self.latent_proj(z)[:, None], pad_mask=pad)[:, 1:]
+        out = self.decoder(x_in, prefix=self.latent_proj(z)[:, None], pad_mask=pad)[:, 1:]
         return (out, out) if return_residual else out
 
     def forward(self, x, known=None, pad=None, zero_latent=None, input_noise=0.0):
