@@ -11,22 +11,31 @@ are on:
 1. pose the solids (``skeleton.forward_kinematics``) and frame each pose exactly as ``render.Renderer``
    does (the mesh's bounding-box centre on the look-at point, the camera pulled back only when a pose
    would leave the frame);
-2. cull: each solid (long ones cut into pieces) is bounded by the projection of its end spheres, and rays
-   are cast only through the pixels of those boxes, 4 rays per pixel at the positions of OpenGL's 4x
-   multisampling, which pyrender uses (the flattened list of (pose, view, solid, pixel) pairs);
-3. z-buffer: ``scatter_reduce("amin")`` of one int64 key per ray, the depth's float bits above the solid's
-   index and the ray's, so that the nearest solid wins and tells which one it was;
-4. resolve as OpenGL does: each ray takes its solid's shading at the pixel centre, with pyrender's own
-   shading (the metallic-roughness BRDF of its ``mesh.frag``, same light, ambient term, vertex colour and
-   gamma; the mesh's interpolated vertex normals, ``_ring_normals``), the background where it missed; a
-   pixel is the mean of its 4 rays.
+2. cull: each solid (long ones cut into pieces) is bounded by the projection of its end spheres; the
+   pixels whose centre lies near a piece's projected outline form one run per image row, found in closed
+   form (``_fast_pairs``), so that the flattened list of (pose, view, solid, pixel) pairs is made row by
+   row, each pair about once;
+3. cover: for each pair, the exact signed distance from the pixel centre's ray to the solid (closed form,
+   in the solid's canonical frame) and its gradient across the pixel give the distance at each of the 4
+   samples of OpenGL's 4x multisampling, which pyrender uses (to first order: exact on straight edges, a
+   few hundredths of a pixel off on the tightest curves); a sample is covered where it is <= 0;
+4. z-buffer: ``scatter_reduce("amin")`` of one int32 key per sample, the depth where the ray enters the
+   sphere around the solid's nearest axis point (exact side-on, only used to order solids) above the
+   solid's index, so that the nearest solid wins and tells which one it was;
+5. resolve as OpenGL does: each sample takes its solid's shading at the pixel centre (the exact entry of
+   the centre ray), with pyrender's own shading (the metallic-roughness BRDF of its ``mesh.frag``, same
+   light, ambient term, vertex colour and gamma; the mesh's interpolated vertex normals,
+   ``_ring_normals``), the background where no solid covers it; a pixel is the mean of its 4 samples.
 
 What remains different from pyrender is the mesh's faceting: its limbs are 10-sided (the solids take the
 polygon's width across each line of sight) and its edges fall on other pixels by a fraction of a sample.
-Measured on 106 varied poses (``tests/test_render_torch.py``): silhouette IoU min 0.987 / mean 0.992; the
-mini teacher's features, cosine min 0.974 / mean 0.993. Speed on one CPU thread, 256 poses, 5 views at
-64 px: 2-3x pyrender's on a shared 2-core machine (``bench``). The cost is the ~40k exact ray-solid tests
-per pose, ~75 tensor operations each; the GPU is where this backend pays.
+Measured on 106 varied poses (``tests/test_render_torch.py``): silhouette IoU min 0.985 / mean 0.991; the
+mini teacher's features, cosine min 0.992 / mean 0.998 (all >= 0.98). Speed on one CPU thread, 256 poses,
+5 views at 64 px: ~450 poses/s of CPU time; 7-10x
+pyrender's wall-clock rate side by side on a shared, loaded 2-core machine (the pipeline with the mini
+image tower 6x). The work is ~7k (pixel, solid) pairs per pose at ~100 tensor
+operations each, and ~2.3k shaded pixels; ``torch.where`` and advanced indexing are avoided in the fast
+path (both are several times slower than arithmetic and ``index_select`` on CPU).
 
 ``differentiable=True`` renders soft float images with gradients w.r.t. the pose, also at the silhouette:
 each solid covers the pixel centre's ray with ``sigmoid(signed distance / sigma)`` (ray to the solid, in
@@ -53,9 +62,8 @@ from .render import (AMBIENT, AZIMUTHS, BACKGROUND, CAMERA_DISTANCE, ELEVATION_D
 SAMPLES_4X = ((0.375, 0.875), (0.875, 0.625), (0.125, 0.375), (0.625, 0.125))
 _LIMB_SECTIONS = inspect.signature(body_module._limb).parameters["sections"].default
 _LIMB_CAP = inspect.signature(body_module._limb).parameters["cap"].default
-_MISS = torch.iinfo(torch.int64).max
 _PRIM_BITS = 5  # solid index in the low bits of a z-buffer key (32 solids at most)
-_FAST_REACH = 0.7  # px beyond a piece's disc that a pixel centre may lie and a sample (0.4 px off) be covered
+_FAST_REACH = 0.5  # px beyond a piece's disc that a pixel centre may lie and a sample (0.4 px off) be covered
 _FAST_MISS = 1 << 30                 # fast z-buffer: flag of a sample that its solid does not cover
 _FAST_EMPTY = torch.iinfo(torch.int32).max
 
@@ -173,7 +181,10 @@ class Solids:
         a = np.concatenate([np.arange(c) / c for c in cuts])
         b = np.concatenate([np.arange(1, c + 1) / c for c in cuts])
         self.piece_span = torch.from_numpy(np.stack([a, b], 1)).float()                # (Q, 2) of L
-        self.piece_first, self.piece_last = torch.from_numpy(a == 0), torch.from_numpy(b == 1)
+        # Each piece's share of its solid's projected axis, for the fast mode's culling (in units of the
+        # piece's own length; the end pieces take all beyond the solid's ends).
+        self.piece_share = torch.from_numpy(np.stack([np.where(a == 0, -1e6, -1e-4),
+                                                      np.where(b == 1, 1e6, 1 + 1e-4)], 1)).float()
         q = self.piece_solid.numpy()
         rmax = np.maximum(r0[q] + (r1[q] - r0[q]) * a, r0[q] + (r1[q] - r0[q]) * b)
         self.piece_bound = torch.from_numpy(rmax * stretch[q]).float()
@@ -238,24 +249,65 @@ def _mesh_normal(u, L, table, p):
     return torch.stack([u[..., 0] * c, u[..., 1] * c, phi.sin()], -1)
 
 
-def _cone_gap(o, d, dd, ra, rb, L):
-    """Signed distance (canonical units, positive outside) from the lines of rays ``o + t d`` to a round
-    cone, as the spheres along its axis see it: ``min_z |line - (0, 0, z)| - r(z)`` over ``z`` in ``[0, L]``,
-    in closed form (the squared distance to the axis point is ``D^2 + A (z - z*)^2``, and the minimand is
-    convex in z); and ``tmax``, the larger ray parameter of the line's closest points to the axis' ends."""
+def _cone_entry_fast(o, d, dd, ra, rb, L, s):
+    """``_cone_entry`` without ``torch.where`` (slow on CPU): a miss of a part of the surface adds a
+    penalty of ``1e9`` times how far it missed, so that the nearest entry is still the minimum; a ray that
+    misses the solid gets a parameter of order 1e9 x its miss or more, not ``inf``."""
     (ox, oy, oz), (dx, dy, dz) = o, d
+    big = 1e9
+    oxy = ox * ox + oy * oy
     od_xy = ox * dx + oy * dy
-    inv = 1.0 / dd
-    A = (1.0 - dz * dz * inv).clamp(min=1e-12)
-    Bq = dz * od_xy * inv
-    D2 = (ox * ox + oy * oy - od_xy * od_xy * inv - Bq * Bq / A).clamp(min=0.0)
-    zs = oz - Bq / A                                  # the axis point closest to the line (unclamped)
-    k = (rb - ra) / L.clamp(min=1e-9)
-    z = zs + k * D2.sqrt() / (A * (A - k * k).clamp(min=1e-12)).sqrt()
-    z = torch.minimum(z.clamp(min=0.0), L)
-    gap = (D2 + A * (z - zs) ** 2).sqrt() - (ra + k * z)
-    t0 = -(od_xy + oz * dz) * inv
-    return gap, torch.maximum(t0, t0 + L * dz * inv)
+    od = od_xy + oz * dz
+    idd = dd.reciprocal()
+
+    def sphere(odc, c):
+        h = odc * odc - dd * c
+        return (odc + h.clamp(min=0).sqrt_()).mul_(idd).neg_().add_((-h).clamp_(min=0).mul_(big))
+
+    t = torch.minimum(sphere(od, oxy + oz * oz - ra * ra), sphere(od - L * dz, oxy + (oz - L) ** 2 - rb * rb))
+    c2 = 1.0 - s * s
+    q = ra - s * oz
+    a = c2 * dd - dz * dz
+    b = c2 * od_xy + (s * q) * dz
+    h = b * b - a * (c2 * oxy - q * q)
+    tc = -(b + h.clamp(min=0).sqrt()) / a
+    z = oz + tc * dz
+    pen = (-h).clamp_(min=0) + (ra * s - z).clamp_(min=0) + (z - L - rb * s).clamp_(min=0)
+    return torch.minimum(t, tc.add_(pen.mul_(big)))
+
+
+def _profile_tau_fast(rho, z, L):
+    """``_profile_tau`` without ``torch.where``: each of the three parts of the profile is clamped to its
+    range, and they add up (the middle one runs from ``half`` to ``1 - half``)."""
+    half = 0.5 / (1 + 1 / (2 * _LIMB_CAP))
+    seg = half / _LIMB_CAP
+    below = (torch.atan2(z.clamp(max=0.0), rho) + math.pi / 2) * (half / (math.pi / 2))
+    above = (math.pi / 2 - torch.atan2((z - L).clamp_(min=0.0), rho)) * (-half / (math.pi / 2))
+    middle = (z.clamp(min=0.0) / L.clamp(min=1e-9)).clamp_(max=1.0).mul_(seg)
+    return below.add_(above).add_(middle).add_(half)
+
+
+def _shade_parts(nx, ny, nz, vx, vy, vz, lx, ly, lz, rgb):
+    """``TorchRenderer._shade`` on components (unit normal n, direction to the camera v, to the light l,
+    each 3 tensors (M,); colours ``rgb (3, M)``) -> ``(3, M)``, for the fast mode: the same arithmetic in
+    fewer passes."""
+    hx, hy, hz = lx + vx, ly + vy, lz + vz
+    hs = (hx * hx + hy * hy + hz * hz).clamp_(min=1e-24).rsqrt_()
+    nl = (nx * lx + ny * ly + nz * lz).clamp_(0.001, 1.0)
+    nv = (nx * vx + ny * vy + nz * vz).abs_().clamp_(0.001, 1.0)
+    nh = ((nx * hx + ny * hy + nz * hz) * hs).clamp_(0.0, 1.0)
+    a = 1.0 - ((vx * hx + vy * hy + vz * hz) * hs).clamp_(0.0, 1.0)
+    a2 = a * a
+    f0 = 0.04
+    F = a2.mul_(a2).mul_(a).mul_(1 - f0).add_(f0)
+    kk = (ROUGHNESS + 1) ** 2 / 8
+    G = nv / (nv * (1 - kk) + kk) * nl / (nl * (1 - kk) + kk)
+    a2r = ROUGHNESS ** 4
+    q = (nh * nh).mul_(a2r - 1).add_(1)
+    D = q.mul_(q).mul_(math.pi).reciprocal_().mul_(a2r)
+    spec = F * G * D / (4 * nl * nv + 0.001)
+    light = ((1 - F) * (0.96 / math.pi)).add_(spec).mul_(nl).mul_(LIGHT_INTENSITY).add_(AMBIENT)
+    return (rgb * light).clamp_(min=1e-8).pow_(1 / 2.2).clamp_(max=1.0)
 
 
 def _mesh_normal_parts(u, L, phis, p):
@@ -264,7 +316,7 @@ def _mesh_normal_parts(u, L, phis, p):
     ux, uy, uz = u
     rho = (ux * ux + uy * uy + 1e-20).sqrt_()
     n = phis.shape[-1]
-    tau = _profile_tau(rho, uz, L) * (n - 1)
+    tau = _profile_tau_fast(rho, uz, L) * (n - 1)
     i = tau.floor().clamp_(0, n - 2)
     flat = p * n + i.long()
     phi0, phi1 = phis.view(-1).take(flat), phis.view(-1).take(flat + 1)
@@ -331,7 +383,7 @@ class TorchRenderer:
         c = (torch.arange(self.image_size, dtype=torch.float32) + 0.5) * step - self._tan
         self._view_cam = torch.nn.functional.normalize(torch.stack(  # unit direction to the camera, per pixel
             [-c.expand(self.image_size, -1), c[:, None].expand(-1, self.image_size),
-             torch.ones(self.image_size, self.image_size)], -1).reshape(-1, 3), dim=-1)
+             torch.ones(self.image_size, self.image_size)], -1).reshape(-1, 3), dim=-1).T.contiguous()  # (3, S S)
         with torch.no_grad():
             rest = self.body.forward(torch.zeros(24, 3)).vertices
         self._rest_centre = (rest.min(0).values + rest.max(0).values) / 2.0
@@ -402,20 +454,19 @@ class TorchRenderer:
             discs = torch.stack([px, py, pr], -1)                                          # (N, K, Q, 2, 3)
         return dict(o=o, B=B, Q=Q, box=box, discs=discs, fit=fit)
 
-    def _pairs(self, geo, margin: float = 0.25, pieces: bool = True):
-        """Every (pose, view, solid, pixel) whose pixel meets a projected box of the solid, flattened:
-        ``inst (T,)`` the index into ``(N, K, P)``, ``x, y (T,)`` the pixel. Only these rays are cast (a
-        pixel in two boxes of one solid is cast twice, which the z-buffer does not mind)."""
+    def _pairs(self, geo, margin: float = 0.25):
+        """Every (pose, view, solid, pixel) whose pixel meets the solid's projected box (the union of its
+        pieces' boxes), for the differentiable mode, flattened: ``inst (T,)`` the index into ``(N, K, P)``,
+        ``x, y (T,)`` the pixel."""
         S, box = self.image_size, geo["box"]
-        if not pieces:  # one box per solid, so that no pixel meets a solid twice
-            q = self.solids.piece_solid.to(box.device)
-            n, k = box.shape[:2]
-            whole = torch.empty(n, k, self.solids.num, 4, dtype=box.dtype, device=box.device)
-            whole[..., :2] = box[..., :2].new_full((n, k, self.solids.num, 2), torch.inf).scatter_reduce(
-                2, q[:, None].expand(len(q), 2).expand(n, k, -1, -1), box[..., :2], "amin")
-            whole[..., 2:] = box[..., 2:].new_full((n, k, self.solids.num, 2), -torch.inf).scatter_reduce(
-                2, q[:, None].expand(len(q), 2).expand(n, k, -1, -1), box[..., 2:], "amax")
-            box = whole
+        q = self.solids.piece_solid.to(box.device)
+        n, k = box.shape[:2]
+        whole = torch.empty(n, k, self.solids.num, 4, dtype=box.dtype, device=box.device)
+        whole[..., :2] = box[..., :2].new_full((n, k, self.solids.num, 2), torch.inf).scatter_reduce(
+            2, q[:, None].expand(len(q), 2).expand(n, k, -1, -1), box[..., :2], "amin")
+        whole[..., 2:] = box[..., 2:].new_full((n, k, self.solids.num, 2), -torch.inf).scatter_reduce(
+            2, q[:, None].expand(len(q), 2).expand(n, k, -1, -1), box[..., 2:], "amax")
+        box = whole
         lo = (box[..., :2] - margin).floor().clamp(0, S - 1)
         hi = (box[..., 2:] + margin).floor().clamp(0, S - 1)
         wh = (hi - lo + 1).long().reshape(-1, 2)
@@ -425,24 +476,7 @@ class TorchRenderer:
         w = wh[inst, 0]
         row = local // w
         lo = lo.reshape(-1, 2).long()[inst]
-        x, y = lo[:, 0] + local - row * w, lo[:, 1] + row
-        if pieces:
-            inst, x, y = self._near_piece(geo, inst, x, y, reach=margin + 0.45)
-            Qn = box.shape[2]
-            inst = inst // Qn * self.solids.num + self.solids.piece_solid.to(box.device)[inst % Qn]
-        return inst, x, y
-
-    def _near_piece(self, geo, inst, x, y, reach: float):
-        """Keep the pairs whose pixel centre is within ``reach`` pixels of the piece's projected outline,
-        taken as the two end discs joined by their tangents: a box's corners are mostly empty (diagonal
-        limbs). ``reach`` covers the pixel's samples (0.4 px from its centre) and the discs' rounding."""
-        a, b = geo["discs"].reshape(-1, 2, 3)[inst].unbind(1)                       # (T, 3) each
-        cx, cy = x + 0.5 - a[:, 0], y + 0.5 - a[:, 1]
-        ex, ey = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
-        tau = ((cx * ex + cy * ey) / (ex * ex + ey * ey).clamp(min=1e-9)).clamp(0, 1)
-        gap2 = (cx - tau * ex) ** 2 + (cy - tau * ey) ** 2
-        keep = (gap2 <= (a[:, 2] + tau * (b[:, 2] - a[:, 2]) + reach) ** 2).nonzero().squeeze(1)
-        return inst[keep], x[keep], y[keep]
+        return inst, lo[:, 0] + local - row * w, lo[:, 1] + row
 
     def _ray_dirs(self, geo, inst, x, y, offsets):
         """Canonical directions ``3 x (T, R)`` of the rays through pixels ``(x, y)`` at sample
@@ -487,63 +521,65 @@ class TorchRenderer:
         Qn = disc.shape[2]
         ax, ay, ar, bx, by, br = disc.reshape(-1, 6).T
         R = torch.maximum(ar, br) + _FAST_REACH
-        y0 = (torch.minimum(ay, by) - R - 0.5).ceil().clamp(0, S)
-        y1 = (torch.maximum(ay, by) + R - 0.5).floor().clamp(-1, S - 1)
-        H = (y1 - y0 + 1).clamp(min=0).long()
+        y0 = (torch.minimum(ay, by) - R - 0.5).ceil_().clamp_(0, S)
+        y1 = (torch.maximum(ay, by) + R - 0.5).floor_().clamp_(-1, S - 1)
+        H = (y1 - y0 + 1).clamp_(min=0).long()
         piece = torch.repeat_interleave(H)                                          # one entry per row
-        yc = y0[piece] + (torch.arange(len(piece), device=dev) - (H.cumsum(0) - H)[piece]) + 0.5
-        ax, ay, bx, by, R = (v[piece] for v in (ax, ay, bx, by, R))
-        q = piece % Qn
+        yc = (y0 - (H.cumsum(0) - H).to(y0) + 0.5).index_select(0, piece)
+        yc += torch.arange(len(piece), device=dev).to(yc)
+        ax, ay, bx, by, R = torch.stack([ax, ay, bx, by, R]).index_select(1, piece)
         ex, ey = bx - ax, by - ay
-        ee = (ex * ex + ey * ey).clamp(min=1e-12)
+        ee = (ex * ex + ey * ey).clamp_(min=1e-12)
         ne = ee.sqrt()
         big = 1e6
 
-        def run(a, b, lo, hi):  # the x with lo <= a x + b <= hi
-            a = torch.where(a.abs() < 1e-9, 1e-9, a)
+        def run(a, b, lo, hi):  # the x with lo <= a x + b <= hi (torch.where is slow on CPU: arithmetic)
+            a = torch.copysign(a.abs().clamp_(min=1e-9), a)
             u, v = (lo - b) / a, (hi - b) / a
             return torch.minimum(u, v), torch.maximum(u, v)
 
         dy = yc - ay
-        # The stadium: the hull of its two end discs' runs and the run of the band between them.
-        hA = (R * R - dy * dy)
-        hB = (R * R - (yc - by) ** 2)
-        sA, sB = hA.clamp(min=0).sqrt(), hB.clamp(min=0).sqrt()
-        lo = torch.minimum(torch.where(hA >= 0, ax - sA, big), torch.where(hB >= 0, bx - sB, big))
-        hi = torch.maximum(torch.where(hA >= 0, ax + sA, -big), torch.where(hB >= 0, bx + sB, -big))
+        # The stadium: the hull of its two end discs' runs and the run of the band between them; a run
+        # that is empty is turned inside out by ``big`` so that it drops out of the hull.
+        hA = R * R - dy * dy
+        hB = R * R - (yc - by) ** 2
+        sA = hA.clamp(min=0).sqrt_() - (-hA).clamp_(min=0) * big
+        sB = hB.clamp(min=0).sqrt_() - (-hB).clamp_(min=0) * big
+        lo, hi = torch.minimum(ax - sA, bx - sB), torch.maximum(ax + sA, bx + sB)
         # Band: 0 <= (c - A).e <= |e|^2 and |(c - A) x e| <= R |e|, with c = (x, yc).
-        l1, h1 = run(ex, dy * ey - ax * ex, 0.0, ee)
+        b1 = dy * ey - ax * ex
+        l1, h1 = run(ex, b1, 0.0, ee)
         l2, h2 = run(-ey, dy * ex + ax * ey, -R * ne, R * ne)
         lb, hb = torch.maximum(l1, l2), torch.minimum(h1, h2)
-        band = lb <= hb
-        lo = torch.minimum(lo, torch.where(band, lb, big))
-        hi = torch.maximum(hi, torch.where(band, hb, -big))
+        empty = (lb - hb).clamp_(min=0) * big
+        lo, hi = torch.minimum(lo, lb + empty), torch.maximum(hi, hb - empty)
         # The piece's share of the axis (a pixel on the boundary between two pieces may come twice).
-        first, last = sol.piece_first.to(dev)[q], sol.piece_last.to(dev)[q]
-        l3, h3 = run(ex, dy * ey - ax * ex, torch.where(first, -big * ee, -1e-4 * ee),
-                     torch.where(last, big * ee, (1 + 1e-4) * ee))
+        share = sol.piece_share.to(dev).index_select(0, piece % Qn)                # (rows, 2)
+        l3, h3 = run(ex, b1, share[:, 0] * ee, share[:, 1] * ee)
         lo, hi = torch.maximum(lo, l3), torch.minimum(hi, h3)
-        x0 = (lo - 0.5).ceil().clamp(0, S)
-        x1 = (hi - 0.5).floor().clamp(-1, S - 1)
-        W = (x1 - x0 + 1).clamp(min=0).long()
+        x0 = (lo - 0.5).ceil_().clamp_(0, S)
+        x1 = (hi - 0.5).floor_().clamp_(-1, S - 1)
+        W = (x1 - x0 + 1).clamp_(min=0).long()
         keep = (W > 0).nonzero().squeeze(1)                                        # rows with pixels
-        piece, W, x0, yc = piece[keep], W[keep], x0[keep], yc[keep]
+        piece, W = piece.index_select(0, keep), W.index_select(0, keep)
+        x0, yc = torch.stack([x0, yc]).index_select(1, keep)
         nk = piece // Qn
-        inst = nk * sol.num + sol.piece_solid.to(dev)[piece - nk * Qn]
+        p = sol.piece_solid.to(dev).index_select(0, piece - nk * Qn)
         yf = yc - 0.5
-        rows = tab.index_select(1, inst)
+        rows = tab.index_select(1, nk * sol.num + p)
         rows[3:6] += yf * rows[9:12]                                                # d at (0, y)
         start = W.cumsum(0) - W
         row = torch.repeat_interleave(W)
         local = torch.arange(len(row), device=dev)
-        xoff = (x0 - start.to(x0))[row]
-        x = xoff + local.to(xoff)
-        pix = (nk * (S * S) + yf.long() * S + x0.long() - start)[row] + local
-        return rows, row, x, inst[row], pix
+        x = (x0 - start.to(x0)).index_select(0, row).add_(local.to(x0))
+        pix = (nk * (S * S) + yf.long() * S + x0.long() - start).index_select(0, row).add_(local)
+        return rows, row, x, p.int().index_select(0, row), pix
 
     def _fast(self, geo, N):
         """Images ``(N, K, S, S, 3)`` uint8 of the fast mode. Each (pixel, solid) pair is judged from its
-        pixel-centre ray: ``_cone_gap``'s signed distance from the ray to the solid, and its gradient
+        pixel-centre ray: the signed distance from the ray's line to the solid, as the spheres along its
+        axis see it, ``min_z |line - (0, 0, z)| - r(z)`` over ``z`` in ``[0, L]``, in closed form (the
+        squared distance to the axis point is ``D^2 + A (z - z*)^2``, and the minimand is convex in z), and its gradient
         across the pixel (exact to first order: the distance's derivative along the unit vector from the
         solid's nearest axis point to the ray), give the distance at each of the R samples, so that a
         sample is covered where that is <= 0; its depth is where the ray enters the sphere around that axis
@@ -554,12 +590,11 @@ class TorchRenderer:
         S, K, sol = self.image_size, len(self.azimuths), self.solids
         Pn = sol.num
         tab = self._table(geo)
-        rows, row, x, inst, pix = self._fast_pairs(geo, tab)
+        rows, row, x, p, pix = self._fast_pairs(geo, tab)
         ox, oy, oz, dx, dy, dz, Xx, Xy, Xz, Yx, Yy, Yz, ra, _, L, k, k2 = rows[:17].index_select(1, row)
         dx += x * Xx
         dy += x * Xy
         dz += x * Xz
-        # _cone_gap, inlined, keeping what the gradient needs
         od_xy = ox * dx + oy * dy
         inv = (dx * dx + dy * dy + dz * dz).reciprocal_()
         dzi = dz * inv
@@ -582,7 +617,7 @@ class TorchRenderer:
         grad *= g
         depth = ts - (r * r - dist2).clamp_(min=0.0).mul_(inv).sqrt_()
         gap = dist.sub_(r)
-        key = (depth.clamp_(0.0, 31.0).mul_(2.0 ** 20).int() << _PRIM_BITS) | (inst % Pn).int()
+        key = (depth.clamp_(0.0, 31.0).mul_(2.0 ** 20).int() << _PRIM_BITS) | p
         offs = (self._sample_offsets.to(gap) - 0.5)                           # (R, 2) from the centre
         Rn = len(offs)
         sd = torch.addmm(gap[None].expand(Rn, -1), offs, grad)               # (R, T)
@@ -608,18 +643,17 @@ class TorchRenderer:
         mask = 2 ** _PRIM_BITS - 1
         hit = kk < _FAST_MISS
         other = hit & ((kk ^ first) & mask != 0)                                   # another solid than first's
-        c_first = self._fast_colour(tab, nk, row, col, first)
-        bg = self.background.to(c_first)
+        c_first = self._fast_colour(tab, nk, row, col, first)                      # (3, M)
         nhit = hit.sum(0)
         nother = other.sum(0)
-        colour = (nhit - nother)[:, None] * c_first + (Rn - nhit)[:, None] * bg
+        colour = c_first * (nhit - nother) + self.background.to(c_first)[:, None] * (Rn - nhit)
         j, i = other.nonzero(as_tuple=True)
         if len(i):
-            colour = colour.index_add(0, i, self._fast_colour(tab, nk[i], row[i], col[i], kk[j, i]))
-        img = torch.empty(N * K * S * S, 3, dtype=torch.uint8, device=keys.device)
-        img[:] = (self.background * 255).round().to(torch.uint8).to(keys.device)
-        img[pix] = (colour * (255 / Rn)).round_().to(torch.uint8)
-        return img.reshape(N, K, S, S, 3)
+            colour.index_add_(1, i, self._fast_colour(tab, nk[i], row[i], col[i], kk[j, i]))
+        bg = (self.background * 255).round().to(torch.uint8).to(keys.device)
+        img = bg[:, None].repeat(1, N * K * S * S)                                   # (3, N K S S)
+        img.index_copy_(1, pix, colour.mul_(255 / Rn).round_().to(torch.uint8))
+        return img.T.reshape(N, K, S, S, 3)
 
     def _fast_colour(self, tab, nk, row, col, key):
         """Shading at the centre of pixels ``(nk, row, col)`` of the solid in fast z-buffer ``key``: where
@@ -636,8 +670,7 @@ class TorchRenderer:
              dz.addcmul_(xf, Xz).addcmul_(yf, Yz)]
         o = [ox, oy, oz]
         dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
-        t = _cone_entry(o, d, dd, ra, rb, L, sn)
-        t = torch.where(t < torch.inf, t, t_key)
+        t = torch.minimum(_cone_entry_fast(o, d, dd, ra, rb, L, sn), t_key)   # t_key: a miss (or deeper)
         u = [oc.addcmul_(t, dc) for oc, dc in zip(o, d)]                          # canonical, on the surface
         # The normal: an ellipsoid's is u itself (its canonical form is the unit sphere), a limb's is the
         # mesh's interpolated vertex normal (left unnormalised: only its direction matters below).
@@ -649,9 +682,10 @@ class TorchRenderer:
         cy = b01 * nx + b11 * ny + b21 * nz
         cz = b02 * nx + b12 * ny + b22 * nz
         s = (cx * cx + cy * cy + cz * cz).clamp_(min=1e-24).rsqrt_()
-        n = torch.stack([cx * s, cy * s, cz * s], -1)
-        v = self._view_cam.to(ox).index_select(0, row * S + col)
-        return self._shade(n, v, nk % K, self._rgb.to(ox).index_select(0, p), light=self._light_cam.to(ox)).float()
+        vx, vy, vz = self._view_cam.to(ox).index_select(1, row * S + col)
+        lx, ly, lz = self._light_cam.T.to(ox).index_select(1, nk % K)
+        return _shade_parts(cx * s, cy * s, cz * s, vx, vy, vz, lx, ly, lz,
+                            self._rgb.T.to(ox).index_select(1, p))
 
     def _surface_colour(self, geo, u, n_, k_, p, dcam):
         """Colour of canonical points ``u (M, 3)`` on (or next to) solids ``p`` seen along camera rays
@@ -685,47 +719,6 @@ class TorchRenderer:
         light = LIGHT_INTENSITY * nl * ((1 - F) * 0.96 / math.pi + F * G * D / (4 * nl * nv + 0.001)) + AMBIENT
         return (rgb * light[:, None]).clamp(min=1e-8).pow(1 / 2.2).clamp(max=1.0)
 
-    def _resolve(self, geo, keys, N):
-        """The multisample resolve: each ray's colour is its solid's shading at the pixel centre (OpenGL
-        shades a triangle once per pixel, at the centre, for all the samples it covers), the background's
-        where it missed; a pixel is the mean of its rays."""
-        S, Rn = self.image_size, keys.shape[1]
-        first = keys[:, 0]
-        for r in range(1, Rn):  # not keys.amin(1): a reduction over 4 columns is slow on CPU
-            first = torch.minimum(first, keys[:, r])
-        pix = (first != _MISS).nonzero().squeeze(1)
-        k, first = keys[pix], first[pix]                                          # (M, R), (M,)
-        solid = (k >> 2) & (2 ** _PRIM_BITS - 1)
-        c_first = self._centre_colour(geo, pix, first)
-        # Rays on another solid than the pixel's nearest (edges between parts): shaded on their own.
-        other = (k != _MISS) & (solid != ((first >> 2) & (2 ** _PRIM_BITS - 1))[:, None])
-        bg = self.background.to(c_first)
-        same = ((k != _MISS) & ~other).sum(1, keepdim=True)
-        missed = (k == _MISS).sum(1, keepdim=True)
-        colour = same * c_first + missed * bg
-        i, j = other.nonzero(as_tuple=True)
-        if len(i):
-            colour = colour.index_add(0, i, self._centre_colour(geo, pix[i], k[i, j]))
-        img = torch.empty(N * len(self.azimuths) * S * S, 3, dtype=torch.uint8, device=keys.device)
-        img[:] = (self.background * 255).round().to(torch.uint8).to(keys.device)
-        img[pix] = (colour * (255 / Rn)).round_().to(torch.uint8)
-        return img.reshape(N, len(self.azimuths), S, S, 3)
-
-    def _centre_colour(self, geo, pix, key):
-        """Shading at the centre of pixels ``pix`` of the solid in z-buffer ``key``: the centre ray taken
-        to the key's depth is on (or, at the silhouette, just off) that solid's surface."""
-        S, K = self.image_size, len(self.azimuths)
-        p = (key >> 2) & (2 ** _PRIM_BITS - 1)
-        t = (key >> (_PRIM_BITS + 2)).to(torch.int32).view(torch.float32)
-        col, row, nk = pix % S, (pix // S) % S, pix // (S * S)
-        n_, k_ = nk // K, nk % K
-        step = 2 * self._tan / S
-        x = (col + 0.5) * step - self._tan
-        y = self._tan - (row + 0.5) * step
-        dcam = torch.stack([x, y, -torch.ones_like(x)], -1).to(geo["o"])
-        u = geo["o"][n_, k_, p] + t[:, None].to(dcam) * (geo["B"][n_, k_, p] @ dcam[..., None]).squeeze(-1)
-        return self._surface_colour(geo, u, n_, k_, p, dcam).float()
-
     # -- the differentiable mode ---------------------------------------------------------------------
     def _soft(self, geo, N):
         """Soft images ``(N, K, S, S, 3)`` (see the module docstring), one ray per pixel centre: the soft
@@ -733,7 +726,7 @@ class TorchRenderer:
         S, K, sol = self.image_size, len(self.azimuths), self.solids
         o_all = geo["o"]
         Pn = sol.num
-        inst, x, y = self._pairs(geo, margin=6 * self.sigma + 0.5, pieces=False)
+        inst, x, y = self._pairs(geo, margin=6 * self.sigma + 0.5)
         p = inst % Pn
         offs = torch.full((1, 2), 0.5, dtype=o_all.dtype, device=o_all.device)
         Rn = len(offs)

@@ -16,11 +16,10 @@ S = 64
 BG = np.array(BACKGROUND, np.uint8)
 J = skeleton.JOINT_INDEX
 # Measured on these 106 poses (40 mocap, 26 concept, 40 random within limits) against pyrender on Mesa
-# llvmpipe: per-pose silhouette IoU (5 views pooled) min 0.987 / mean 0.992; the mini teacher's 5-view
-# features, cosine min 0.974 / mean 0.993, 104 of 106 poses >= 0.98 (the two below are single stray edge
-# pixels on thin limbs: the mesh's 10-sided limbs against the smooth solids).
+# llvmpipe: per-pose silhouette IoU (5 views pooled) min 0.985 / mean 0.991; the mini teacher's 5-view
+# features, cosine min 0.992 / mean 0.998, all 106 poses >= 0.98 (issue 9's bar).
 IOU_MIN, IOU_MEAN = 0.98, 0.99
-COS_MIN, COS_MEAN, COS_SHARE = 0.97, 0.99, 0.97  # share of poses at cosine >= 0.98
+COS_MIN, COS_MEAN, COS_SHARE = 0.98, 0.99, 1.0  # share of poses at cosine >= 0.98
 
 
 def _mask(img):
@@ -65,6 +64,26 @@ def test_teacher_features_match_pyrender(both):
     cos = (teacher.encode_images(a) * teacher.encode_images(b)).sum(-1)
     assert cos.min() >= COS_MIN and cos.mean() >= COS_MEAN, (cos.min(), cos.mean())
     assert (cos >= 0.98).float().mean() >= COS_SHARE
+
+
+def test_fast_helpers_match_the_exact_ones():
+    """The fast mode's where-free ray entry and profile parameter agree with the readable versions."""
+    from oohmg_lite.render_torch import _cone_entry, _cone_entry_fast, _profile_tau, _profile_tau_fast
+    g = torch.Generator().manual_seed(0)
+    n = 20000
+    o, d = list(torch.randn(3, n, generator=g) * 2), list(torch.randn(3, n, generator=g))
+    dd = sum(c * c for c in d)
+    ra, rb, L = (torch.rand(n, generator=g) * w + b for w, b in ((0.5, 0.1), (0.5, 0.1), (2.0, 0.0)))
+    L[:100], rb[:100] = 0.0, ra[:100]                                   # ellipsoids
+    s = torch.where(L > 0, (ra - rb) / L.clamp(min=1e-9), 0.0)
+    ok = s.abs() < 0.9                                                  # round cones (a tangent cone exists)
+    exact, fast = _cone_entry(o, d, dd, ra, rb, L, s), _cone_entry_fast(o, d, dd, ra, rb, L, s)
+    hit = torch.isfinite(exact) & ok
+    assert hit.sum() > 500
+    assert torch.allclose(fast[hit], exact[hit], atol=1e-5)
+    assert (fast[ok & ~hit] > 100).all()                               # a miss lies far behind any solid
+    rho, z = torch.rand(n, generator=g) + 0.01, torch.randn(n, generator=g)
+    assert torch.allclose(_profile_tau_fast(rho, z, L), _profile_tau(rho, z, L), atol=1e-6)
 
 
 def test_original_pipeline_switch(poses):
