@@ -158,14 +158,14 @@ def windows(clip: Clip, length: int, stride: int) -> tuple[torch.Tensor, torch.T
     return clip.pose[idx], clip.trans[idx]
 
 
-def pose_bank(clips: list[Clip] | None = None, mirror: bool = True, fps: float | None = None) -> torch.Tensor:
+def mocap_poses(clips: list[Clip] | None = None, mirror: bool = True, fps: float | None = None) -> torch.Tensor:
     """All frames of all clips (default: the shipped ones, plus their mirrors) as ``(N, 24, 3)`` with the
     root orientation zeroed, the form the pose-level stages (TPA, text-to-pose) sample from, like the
     paper's "poses sampled from AMASS". ``fps`` resamples each clip first so no clip counts more for
     being recorded at a higher rate."""
     clips = load_clips() if clips is None else list(clips)
     if not clips:
-        raise OohmgError("pose_bank needs at least one clip")
+        raise OohmgError("mocap_poses needs at least one clip")
     if mirror:
         clips = clips + [mirror_clip(c) for c in clips]
     if fps is not None:
@@ -173,6 +173,9 @@ def pose_bank(clips: list[Clip] | None = None, mirror: bool = True, fps: float |
     poses = torch.cat([c.pose for c in clips]).clone()
     poses[:, 0] = 0
     return poses
+
+
+pose_bank = mocap_poses  # its first name; "bank" is the teacher's (teacher.Bank: poses with their features)
 
 
 # --------------------------------------------------------------------------------------------------- AMASS

@@ -203,7 +203,7 @@ def prior_loss(model: nn.Module, batch: torch.Tensor, config: PriorConfig) -> tu
 def training_poses(seed: int = 0, n_concept: int = 200) -> dict[str, torch.Tensor]:
     """The pools a prior batch is drawn from, as ``(N, 21, 3, 3)`` rotation matrices.
 
-    ``mocap``: every frame of the shipped clips and their mirrors (``data.pose_bank``), the kit's stand-in
+    ``mocap``: every frame of the shipped clips and their mirrors (``data.mocap_poses``), the kit's stand-in
     for AMASS. ``concept`` / ``random``: the captioner's concept poses and random poses within the joint
     limits, so that the prior also covers poses the text stage asks for (arms up, squat, kick) that 15
     clips may not hold.
@@ -216,7 +216,7 @@ def training_poses(seed: int = 0, n_concept: int = 200) -> dict[str, torch.Tenso
     concept, _ = pose_sampling.concept_poses(n_concept, rng)
     limits = pose_sampling.random_pose_within_limits(rng, 20000)
     return {name: axis_angle_to_matrix(body_pose(torch.as_tensor(p, dtype=torch.float32).reshape(-1, 24, 3)))
-            for name, p in (("mocap", data.pose_bank()), ("concept", concept), ("random", limits))}
+            for name, p in (("mocap", data.mocap_poses()), ("concept", concept), ("random", limits))}
 
 
 def make_batch_fn(pools: dict[str, torch.Tensor], config: PriorConfig):

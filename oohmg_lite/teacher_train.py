@@ -7,7 +7,7 @@ that picks each image's text among the batch's texts and each text's image ("Inf
 is the original pipeline's five views of a pose (``render.py``), encoded view by view and averaged
 (``teacher.MiniTeacher``), and a text is an automatic caption of the pose (``captions.py``).
 
-Data (``build_poses``): mocap frames (``data.pose_bank``: the shipped clips and their mirrors, root
+Data (``build_poses``): mocap frames (``data.mocap_poses``: the shipped clips and their mirrors, root
 orientation removed, so every body faces the cameras as in the original pipeline), noisy copies of them,
 poses sampled within joint limits, and jittered poses of every named concept (``pose_sampling.concept_poses``)
 so that each concept of ``shared/concepts.md`` appears many times. Several captions per pose (different
@@ -150,7 +150,7 @@ def fold_root(poses: torch.Tensor) -> torch.Tensor:
 def build_poses(cfg: TeacherConfig) -> tuple[torch.Tensor, np.ndarray]:
     """The training poses ``(N, 24, 3)``, all facing the cameras, and a source label per pose.
 
-    Mocap frames come with the root zeroed (``data.pose_bank``); the other sources with their random yaw
+    Mocap frames come with the root zeroed (``data.mocap_poses``); the other sources with their random yaw
     removed (``face_cameras``) and, for half of those that tilt the pelvis, the tilt folded into the
     spine (``fold_root``), so that the upright-root poses the later stages generate are covered too.
     """
@@ -161,10 +161,10 @@ def build_poses(cfg: TeacherConfig) -> tuple[torch.Tensor, np.ndarray]:
     parts, labels = [], []
 
     clips = data.load_clips()
-    mocap = data.pose_bank(clips)  # the clips, then their mirrors, in this order; root zeroed
+    mocap = data.mocap_poses(clips)  # the clips, then their mirrors, in this order; root zeroed
     names = np.array([c.name for c in clips for _ in range(len(c))] * 2)
     if len(names) != len(mocap):
-        raise OohmgError("data.pose_bank no longer lists the clips' frames in order; update build_poses")
+        raise OohmgError("data.mocap_poses no longer lists the clips' frames in order; update build_poses")
     pick = _even(len(mocap), cfg.n_mocap)
     parts.append(mocap[pick])
     labels += [f"mocap:{n}" for n in names[pick]]

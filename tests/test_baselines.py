@@ -23,7 +23,7 @@ def teacher():
 
 @pytest.fixture(scope="module")
 def bank(teacher):
-    poses = data.pose_bank(fps=20)
+    poses = data.mocap_poses(fps=20)
     return Bank(poses, teacher.original_pipeline(poses), np.array(["mocap"] * len(poses)), "fake")
 
 
@@ -172,7 +172,7 @@ def test_vposer_optimize_stays_in_distribution_where_optimize_does_not(small_tpa
     # The prior's In-distrib. of its own decodes is small; of free-floating optimised poses large
     # (measured 0.12 vs 0.41 m with this random TPA; mocap poses 0.02 m).
     assert M.in_distrib(vpo, prior) < 0.5 * M.in_distrib(opt, prior)
-    assert M.in_distrib(data.pose_bank(fps=20)[::20], prior) < M.in_distrib(vpo, prior)
+    assert M.in_distrib(data.mocap_poses(fps=20)[::20], prior) < M.in_distrib(vpo, prior)
 
 
 def test_motion_metrics_table_window_baseline_retrieves_its_own_motion(teacher, bank):

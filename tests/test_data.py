@@ -235,14 +235,14 @@ def test_windows(clips):
 
 def test_pose_bank(clips):
     total = sum(len(c) for c in clips.values())
-    bank = data.pose_bank()
+    bank = data.mocap_poses()
     assert bank.shape == (2 * total, 24, 3)
     assert bank[:, 0].abs().max() == 0
     assert torch.equal(bank[1:len(clips["backflip"]), 1:], clips["backflip"].pose[1:, 1:])  # first clip
-    half = data.pose_bank([clips["walk"]], mirror=False, fps=15)
+    half = data.mocap_poses([clips["walk"]], mirror=False, fps=15)
     assert half.shape == (20, 24, 3)
     with pytest.raises(OohmgError):
-        data.pose_bank([])
+        data.mocap_poses([])
 
 
 # ------------------------------------------------------------------------------------------- AMASS

@@ -148,7 +148,7 @@ def test_condition_pose_clusters_count_determinism_and_sampling():
     assert float(c[:, 0].abs().max()) == 0.0                       # root-less, like the bank
     # k-means covers the data better than as many random bank poses (measured 8.2 vs 9.8 cm per joint)
     from oohmg_lite import data
-    bank = data.pose_bank(fps=20)
+    bank = data.mocap_poses(fps=20)
     cover = float(M.pose_distances(bank[::10], c).min(1).values.mean())
     rnd = bank[torch.randperm(len(bank), generator=torch.Generator().manual_seed(0))[:64]]
     assert cover < 0.9 * float(M.pose_distances(bank[::10], rnd).min(1).values.mean())
@@ -218,7 +218,7 @@ def test_pose_metrics_table_orders_methods_and_times_them():
     texts = [f"word{i} other{i % 3}" for i in range(40)]
     tf = teacher.encode_text(texts)
     from oohmg_lite import data
-    bank = data.pose_bank(fps=10)
+    bank = data.mocap_poses(fps=10)
     bank_f = teacher.original_pipeline(bank)
 
     def matched(ts):

@@ -19,7 +19,7 @@ def shipped():
 
 @pytest.fixture(scope="module")
 def mocap_body():
-    bank = data.pose_bank()
+    bank = data.mocap_poses()
     return bank[:: max(1, len(bank) // 500), 1:22]
 
 
@@ -100,5 +100,5 @@ def test_quick_training_loss_falls(tmp_path, one_thread):
     assert h["loss"][-1] < 0.7 * h["loss"][0]
     assert h["joints"][-1] < h["joints"][0]
     loaded = prior.load_prior(tmp_path / "p.pt")
-    x = data.pose_bank()[:20, 1:22]
+    x = data.mocap_poses()[:20, 1:22]
     assert torch.allclose(loaded.reconstruction_error(x), model.reconstruction_error(x), atol=1e-6)

@@ -35,7 +35,7 @@ def model():
 @pytest.fixture(scope="module")
 def bank():
     """Mocap frames (root at identity): real poses for keys."""
-    return data.pose_bank(fps=20)
+    return data.mocap_poses(fps=20)
 
 
 class FakeGenerator:

@@ -61,7 +61,7 @@ def run(n_poses: int = 32, repeats: int = 3, frames: int = 60, threads: int | No
         torch.set_num_threads(threads)
     torch.manual_seed(seed)
     from .. import data
-    bank = data.pose_bank()
+    bank = data.mocap_poses()
     g = torch.Generator().manual_seed(seed)
     idx = torch.randperm(len(bank), generator=g)[:n_poses]
     poses = bank[idx]

@@ -374,7 +374,7 @@ def condition_pose_clusters(n_clusters: int = 256, seed: int = 0, poses: torch.T
     """The KP condition poses: "We use the 4096 clustered poses used in AvatarCLIP as the condition poses."
 
     AvatarCLIP's 4096 come from AMASS, which the kit cannot ship; it clusters its own mocap instead: every
-    frame of the shipped clips and their mirrors (``data.pose_bank(fps=20)``, ~1400 poses, root at
+    frame of the shipped clips and their mirrors (``data.mocap_poses(fps=20)``, ~1400 poses, root at
     identity) by k-means (k-means++ start, Lloyd iterations, seeded) on root-relative joint positions, the
     space KP measures in. 256 clusters keep ~5 frames per cluster (4096 of AMASS's millions is far
     coarser still). Each cluster is represented by its member closest to the centre, so every condition
@@ -382,7 +382,7 @@ def condition_pose_clusters(n_clusters: int = 256, seed: int = 0, poses: torch.T
     """
     from .. import data
 
-    poses = data.pose_bank(fps=20) if poses is None else _poses(poses)
+    poses = data.mocap_poses(fps=20) if poses is None else _poses(poses)
     if isinstance(n_clusters, bool) or not isinstance(n_clusters, int) or not 1 <= n_clusters <= len(poses):
         raise OohmgError(f"n_clusters must be an integer in [1, {len(poses)}] (the number of poses), got {n_clusters!r}")
     x = root_relative_joints(poses).flatten(1).double()
