@@ -34,7 +34,7 @@ import torch
 from .errors import OohmgError
 from .rotations import (axis_angle_to_matrix, matrix_to_axis_angle, matrix_to_rotation_6d,
                         rotation_6d_to_matrix)
-from .skeleton import NUM_BODY_JOINTS, NUM_JOINTS, PELVIS_HEIGHT, forward_kinematics, rest_joints
+from .skeleton import BODY_SLICE, NUM_BODY_JOINTS, NUM_JOINTS, PELVIS_HEIGHT, forward_kinematics, rest_joints
 
 # The motion model's frame rate; the DeepMimic clips (30 fps) are resampled to it. The supplementary gives
 # none; 20 fps is that of HumanML3D, on which the paper evaluates its motions.
@@ -89,7 +89,7 @@ def to_features(pose: torch.Tensor, trans: torch.Tensor, fps: float = FPS) -> to
     else:
         vel = trans.new_zeros(trans.shape[:-1] + (2,))
         yaw_vel = psi.new_zeros(psi.shape)
-    body = matrix_to_rotation_6d(R[..., 1:22, :, :]).flatten(-2)
+    body = matrix_to_rotation_6d(R[..., BODY_SLICE, :, :]).flatten(-2)
     return torch.cat([body, matrix_to_rotation_6d(root_local), trans[..., 1:2], vel, yaw_vel[..., None]], -1)
 
 

@@ -22,6 +22,7 @@ NUM_JOINTS = 24
 PARENTS = [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21]
 BODY_JOINTS = list(range(1, 22))
 NUM_BODY_JOINTS = 21
+BODY_SLICE = slice(1, 1 + NUM_BODY_JOINTS)  # pose[..., BODY_SLICE, :]: the body joints
 JOINT_INDEX = {n: i for i, n in enumerate(JOINT_NAMES)}
 
 # Left <-> right partner of each joint (itself for the spine), for mirroring.
@@ -104,7 +105,7 @@ def forward_kinematics(pose: torch.Tensor, trans: torch.Tensor | None = None,
 
 def body_pose(pose: torch.Tensor) -> torch.Tensor:
     """``(..., 24, k)`` -> ``(..., 21, k)``: the paper's body joints (no root, no hands)."""
-    return pose[..., 1:22, :]
+    return pose[..., BODY_SLICE, :]
 
 
 def full_pose(body: torch.Tensor, root: torch.Tensor | None = None) -> torch.Tensor:
