@@ -35,7 +35,7 @@ import torch
 
 from . import viz
 from ..errors import OohmgError
-from .widgets import MotionPlayer, PoseViewer, _bundle
+from .widgets import MotionPlayer, PoseViewer, StaticFallback
 
 METHODS = ("wordless", "text", "matching", "vposer-optimize")   # the CLI's --method names
 LABELS = {"wordless": "OOHMG (wordless)", "text": "Text mode", "matching": "Matching",
@@ -148,7 +148,7 @@ class Timeline:
                 f'background:#e8e4dc;border-radius:4px">{marks}</div>')
 
 
-class Playground(W.VBox):
+class Playground(StaticFallback, W.VBox):
     """Notebook 07's widget. ``models``: a :class:`Models` (default the shipped ones); ``text``: the first
     text, posed at once (``None``: nothing until the user types); ``export_dir``: where BVH / GLB files go
     (default a fresh temporary folder; the download links carry the bytes anyway).
@@ -335,12 +335,6 @@ class Playground(W.VBox):
         fig.text(0.01, 0.01, "left limbs tinted blue", fontsize=7, color=viz.LEFT_COLOUR)
         return fig
 
-    def png(self, dpi: int = 80) -> bytes:
-        return viz.figure_png(self.static_figure(), dpi=dpi)
-
     def __repr__(self) -> str:
         return (f"Playground(text={self.last_text!r}, methods={list(self.models.methods)}, "
                 f"keys={self.timeline.keys}): run the notebook to use it")
-
-    def _repr_mimebundle_(self, include=None, exclude=None, **kwargs):
-        return _bundle(self, include, exclude)

@@ -82,7 +82,30 @@ _BONE_COLOURS = np.repeat(np.stack([_BONE_RGB[viz.SIDE[c]] for _, c in viz.BONES
 _JOINT_COLOURS = np.stack([_BONE_RGB[s] for s in viz.SIDE]).astype(np.float32)
 
 
-class PoseViewer(W.VBox):
+class StaticFallback:
+    """What a reader without a front end sees of a widget (a notebook on a code host, nbval, a PDF): its
+    ``static_figure()`` as a PNG beside the live view, and a one-line ``repr``."""
+
+    def png(self, dpi: int = 80) -> bytes:
+        return viz.figure_png(self.static_figure(), dpi=dpi)
+
+    def _repr_mimebundle_(self, include=None, exclude=None, **kwargs):
+        return _bundle(self, include, exclude)
+
+
+def _bundle(widget, include, exclude) -> dict:
+    """The widget view (ipywidgets 8's own bundle) + a static PNG + a one-line text."""
+    data = W.VBox._repr_mimebundle_(widget) or {}  # None once the widget is closed
+    data["text/plain"] = repr(widget)
+    data["image/png"] = base64.b64encode(widget.png()).decode("ascii")
+    if include:
+        data = {k: v for k, v in data.items() if k in include}
+    if exclude:
+        data = {k: v for k, v in data.items() if k not in exclude}
+    return data
+
+
+class PoseViewer(StaticFallback, W.VBox):
     """A live 3D view of one pose on the body.
 
     pose: ``(24, 3)`` axis-angle (tensor or array; default the rest pose); trans: ``(3,)`` pelvis position,
@@ -261,26 +284,8 @@ class PoseViewer(W.VBox):
         return viz.pose_grid(poses=self._pose[None], trans=trans, body=self.body, view="3d",
                              mesh=self._mode != "skeleton", skeleton=self._mode != "mesh", panel_size=3.0)
 
-    def png(self, dpi: int = 80) -> bytes:
-        return viz.figure_png(self.static_figure(), dpi=dpi)
-
     def __repr__(self) -> str:
         return f"PoseViewer(mode={self._mode!r}, {len(self.faces)} faces)"
-
-    def _repr_mimebundle_(self, include=None, exclude=None, **kwargs):
-        return _bundle(self, include, exclude)
-
-
-def _bundle(widget, include, exclude) -> dict:
-    """The widget view (ipywidgets 8's own bundle) + a static PNG + a one-line text."""
-    data = W.VBox._repr_mimebundle_(widget) or {}  # None once the widget is closed
-    data["text/plain"] = repr(widget)
-    data["image/png"] = base64.b64encode(widget.png()).decode("ascii")
-    if include:
-        data = {k: v for k, v in data.items() if k in include}
-    if exclude:
-        data = {k: v for k, v in data.items() if k not in exclude}
-    return data
 
 
 def _motion_inputs(motion, trans, joints):
@@ -380,7 +385,7 @@ class _RigidRig:
         return three.AnimationClip(name="motion", duration=float(times[-1]), tracks=tracks)
 
 
-class MotionPlayer(W.VBox):
+class MotionPlayer(StaticFallback, W.VBox):
     """Play a motion on a ``PoseViewer``: play controls, a frame slider, fps, loop, label.
 
     motion: a ``data.Clip`` (``.pose``, ``.trans``, ``.fps``), a ``(T, 24, 3)`` pose with ``trans``
@@ -565,12 +570,6 @@ class MotionPlayer(W.VBox):
         """A filmstrip of the motion (``viz.motion_filmstrip``)."""
         return viz.motion_filmstrip(self.frames_joints, n=8, fps=self.fps)
 
-    def png(self, dpi: int = 80) -> bytes:
-        return viz.figure_png(self.static_figure(), dpi=dpi)
-
     def __repr__(self) -> str:
         return (f"MotionPlayer({self.num_frames} frames at {self.fps:g} fps, mode={self.mode!r}, "
                 f"{len(self.viewer.faces)} faces)")
-
-    def _repr_mimebundle_(self, include=None, exclude=None, **kwargs):
-        return _bundle(self, include, exclude)
