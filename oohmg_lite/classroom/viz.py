@@ -477,7 +477,8 @@ def _multi_view_grid(joints, titles, ncols, views, mesh, *, poses, trans, body, 
     # legend on its own line under it
     title_lines = textwrap.wrap(title, max(20, int(14 * w * ncols))) if title else []
     header = 0.05 + 0.2 * len(title_lines) + (0.25 if has_legend else 0)
-    title_h = 0.25 if titles is not None else 0.0
+    # room for the panel titles above the first view's row: 0.25 in for one line, 0.13 in for each more
+    title_h = (0.12 + 0.13 * max(str(t).count("\n") + 1 for t in titles)) if titles is not None else 0.0
     row_h = [w + (title_h if k == 0 else 0) for k in range(nv)]
     fig = _new_figure(w * ncols, sum(row_h) * pose_rows + header)
     H = fig.get_figheight()
@@ -507,6 +508,7 @@ def _multi_view_grid(joints, titles, ncols, views, mesh, *, poses, trans, body, 
                                                     color="#666666", ha="left", va="top")
             if titles is not None and k == 0:
                 ax.set_title(str(titles[i]), fontsize=8)
+            ax.set_anchor("S")   # the square panel at the bottom of its cell: the free space above is the title's
     if title_lines:
         fig.suptitle("\n".join(title_lines), fontsize=9, x=0.01, ha="left", y=1 - 0.04 / H, va="top")
     if has_legend:
