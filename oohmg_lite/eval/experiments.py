@@ -527,7 +527,7 @@ def count_cell(fraction: float, n: int) -> str:
     from .heldout import wilson
 
     k = float(fraction) * n
-    if abs(k - round(k)) < 1e-6:
+    if abs(k - round(k)) <= 5e-5 * n:   # a whole count, up to the 4 decimals rows are rounded to
         k = round(k)
     lo, hi = wilson(k, n)
     return f"{k if isinstance(k, int) else round(k, 1)}/{n} [{lo:.2f}, {hi:.2f}]"
