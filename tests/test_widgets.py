@@ -247,3 +247,21 @@ def test_bad_input(body):
         widgets.MotionPlayer(joints=np.full((5, 24, 3), np.inf), body=body)
     with pytest.raises(OohmgError, match="needs a clip"):
         widgets.MotionPlayer(body=body)
+
+
+def test_3d_views_tint_the_left_limbs_like_the_figures():
+    """Issue 11: left limbs tinted in every 3D view, so the left/right confusion can be seen."""
+    from oohmg_lite.body import load_body
+    from oohmg_lite.classroom.widgets import MotionPlayer, PoseViewer
+    from oohmg_lite.skeleton import JOINT_INDEX
+    body = load_body()
+    vj = np.asarray(body.vertex_joint)
+    colours = np.asarray(PoseViewer(body=body).geometry.attributes["color"].array)
+    left, right = (colours[vj == JOINT_INDEX[f"{s}_elbow"]].mean(0) for s in ("left", "right"))
+    assert left[2] - left[0] > 0.1 and right[0] - right[2] > 0.1     # left bluish, right the mannequin's warm tone
+    torso = colours[vj == JOINT_INDEX["spine2"]].mean(0)
+    assert np.allclose(torso, right, atol=0.05)                       # only the left side changes
+    player = MotionPlayer(torch.zeros(3, 24, 3), fps=20, body=body)
+    parts = [np.asarray(m.geometry.attributes["color"].array).mean(0) for m in player.rig.meshes]
+    bluish = sum(c[2] - c[0] > 0.1 for c in parts)
+    assert 0 < bluish < len(parts) / 2 + 1                            # the left parts, not the torso or the right

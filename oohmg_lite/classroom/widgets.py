@@ -93,6 +93,16 @@ class StaticFallback:
         return _bundle(self, include, exclude)
 
 
+def _mesh_colours(body, num_vertices: int) -> np.ndarray:
+    """``(V, 3)`` float32 vertex colours in [0, 1]: the body's own (the mannequin's tone when it has none)
+    with its left limbs tinted as in the kit's figures (``viz.tint_left``), so that left and right can be
+    told apart in 3D too. A body that does not say which joint moves each vertex (SMPL's) stays untinted."""
+    colours = getattr(body, "vertex_colors", None)
+    base = (np.asarray(colours, dtype=np.float64)[:, :3] / 255 if colours is not None
+            else np.tile(np.array(viz.SKIN_RGB, np.float64) / 255, (num_vertices, 1)))
+    return viz.tint_left(body, np.arange(num_vertices), base).astype(np.float32)
+
+
 def _bundle(widget, include, exclude) -> dict:
     """The widget view (ipywidgets 8's own bundle) + a static PNG + a one-line text."""
     data = W.VBox._repr_mimebundle_(widget) or {}  # None once the widget is closed
@@ -129,9 +139,7 @@ class PoseViewer(StaticFallback, W.VBox):
             with torch.no_grad():
                 V = body.forward(torch.zeros(NUM_JOINTS, 3)).vertices.shape[-2]
         zeros = np.zeros((V, 3), dtype=np.float32)
-        colours = getattr(body, "vertex_colors", None)
-        colours = (np.asarray(colours, dtype=np.float32)[:, :3] / 255 if colours is not None
-                   else np.tile(np.array(viz.SKIN_RGB, np.float32) / 255, (V, 1)))
+        colours = _mesh_colours(body, V)
 
         # --- the mesh: one BufferGeometry whose position/normal arrays are rewritten on every pose
         self.position_attribute = three.BufferAttribute(array=zeros, normalized=False)
@@ -281,7 +289,7 @@ class PoseViewer(StaticFallback, W.VBox):
         if self._pose is None:
             return viz.pose_grid(self.joints[None], view="3d", panel_size=3.0, legend=True)
         trans = None if self._trans is None else self._trans[None]
-        return viz.pose_grid(poses=self._pose[None], trans=trans, body=self.body, view="3d",
+        return viz.pose_grid(poses=self._pose[None], trans=trans, body=self.body, view="3d", left_tint=True,
                              mesh=self._mode != "skeleton", skeleton=self._mode != "mesh", panel_size=3.0)
 
     def __repr__(self) -> str:
@@ -328,7 +336,7 @@ class _RigidRig:
         rest = np.asarray(body.rest_vertices, np.float32)
         faces = np.asarray(body.faces, np.int64)
         normals = vertex_normals(rest, faces)
-        colours = np.asarray(body.vertex_colors, np.float32)[:, :3] / 255
+        colours = _mesh_colours(body, len(rest))
         self.material = three.MeshStandardMaterial(vertexColors="VertexColors", roughness=0.75, metalness=0.0,
                                                    side="DoubleSide")
         self.line_material = three.LineBasicMaterial(vertexColors="VertexColors", linewidth=3, depthTest=False)
