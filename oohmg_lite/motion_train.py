@@ -15,6 +15,7 @@ how well it does, top to bottom:
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -22,7 +23,7 @@ import torch
 from torch import nn
 
 from . import data, train
-from .assets import assets_dir, register_asset
+from .assets import register_asset
 from .errors import OohmgError
 from .motion import LICENCE, MADE_BY, VAE_MADE_BY, MaskedMotionModel, MotionConfig, MotionVAE
 from .motion_features import (FPS, NUM_FEATURES, ROOT, VEL, YAW_VEL, body_error, frame_mask_to_features,
@@ -216,6 +217,7 @@ def train_motion(config: MotionConfig | None = None, quick: bool = False, out: s
     """Train the masked motion model (or, with ``vae`` / ``config.vae``, the motion VAE) with ``train.fit``
     (runs under ``torchrun``). Saves to ``out`` with the held-out errors in the metadata; with
     ``register`` the file (inside ``assets/``) is recorded in the manifest."""
+    clock = time.time()
     vae = vae or (config is not None and config.vae)
     config = MotionConfig.quick(vae) if quick else replace(config or MotionConfig.lite(vae), vae=vae)
     seqs = motion_sequences(config, clips)
@@ -246,10 +248,10 @@ def train_motion(config: MotionConfig | None = None, quick: bool = False, out: s
             split = (f"whole clips {', '.join(config.val_clips)} and their mirrors, at speed 1"
                      if config.val_clips else f"last {config.val_fraction:.0%} of every clip")
             meta = {"steps": config.steps, "final_loss": hist["loss"][-1] if hist["loss"] else None,
-                    "held_out": held, "val_split": split}
+                    "held_out": held, "val_split": split, "train_s": round(time.time() - clock, 1)}
             train.save_weights(model, out, config, **meta)
-            if register:
-                name = Path(out).resolve().relative_to(assets_dir().resolve()).as_posix()
+            name = train.asset_name(out, register)
+            if name is not None:
                 register_asset(name, made_by=VAE_MADE_BY if vae else MADE_BY, licence=LICENCE,
                                config=train.as_plain(config), **meta)
     return model

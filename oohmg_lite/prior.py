@@ -32,6 +32,7 @@ easily than a loss value; ``space="rotation"`` gives the rotation-matrix MSE ins
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -247,6 +248,7 @@ def train_prior(config: PriorConfig | None = None, quick: bool = False, out: str
     the file is recorded in the manifest.
     """
     from . import train
+    clock = time.time()
     config = PriorConfig.quick() if quick else (config or PriorConfig.lite())
     torch.manual_seed(config.seed)
     model = PosePrior(config)
@@ -262,7 +264,8 @@ def train_prior(config: PriorConfig | None = None, quick: bool = False, out: str
         test = pools["mocap"][:: max(1, len(pools["mocap"]) // 2000)]
         err = float(model.reconstruction_error(test).mean())
         meta = {"steps": config.steps, "final_loss": hist["loss"][-1] if hist["loss"] else None,
-                "mocap_recon_m": err, "pools": {k: len(v) for k, v in pools.items()}}
+                "mocap_recon_m": err, "pools": {k: len(v) for k, v in pools.items()},
+                "train_s": round(time.time() - clock, 1)}
         train.save_weights(model, out, config, **meta)
         name = train.asset_name(out, register)
         if name is not None:

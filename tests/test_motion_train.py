@@ -38,6 +38,8 @@ def test_quick_training_loss_falls(tmp_path, one_thread):
     fm = torch.zeros(12, dtype=torch.bool)
     fm[3] = True
     assert torch.allclose(again.complete(x, fm), m.complete(x, fm), atol=1e-5)
+    from oohmg_lite.train import read_weights
+    assert read_weights(tmp_path / "m.pt")["meta"]["train_s"] > 0      # the manifest records how long it took
 
 
 def test_shipped_model_completes_held_out_clips(seqs):

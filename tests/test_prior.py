@@ -102,3 +102,5 @@ def test_quick_training_loss_falls(tmp_path, one_thread):
     loaded = prior.load_prior(tmp_path / "p.pt")
     x = data.mocap_poses()[:20, 1:22]
     assert torch.allclose(loaded.reconstruction_error(x), model.reconstruction_error(x), atol=1e-6)
+    from oohmg_lite.train import read_weights
+    assert read_weights(tmp_path / "p.pt")["meta"]["train_s"] > 0      # the manifest records how long it took
