@@ -40,7 +40,7 @@ import torch
 from .assets import atomic_write
 from .errors import OohmgError
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, matrix_to_quaternion, quaternion_to_matrix
-from .skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, REST_OFFSETS
+from .skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, REST_OFFSETS, check_poses
 
 _UNITS = {"m": 1.0, "cm": 100.0}
 # BVH channel order written for every joint. ZXY (twist about the bone last) is the order of most mocap
@@ -51,11 +51,9 @@ EULER_ORDER = "ZXY"
 # ---------------------------------------------------------------------------------------- input checks
 def _motion(pose, trans, fps):
     """Validate and convert to float64 tensors: ``(T, 24, 3)`` pose, ``(T, 3)`` trans, float fps."""
-    pose = torch.as_tensor(np.asarray(pose) if not torch.is_tensor(pose) else pose).detach().cpu().double()
+    pose = check_poses(pose if torch.is_tensor(pose) else np.asarray(pose), "pose", lead="T?").detach().cpu().double()
     if pose.dim() == 2:
         pose = pose[None]
-    if pose.dim() != 3 or pose.shape[1:] != (NUM_JOINTS, 3) or pose.shape[0] < 1:
-        raise OohmgError(f"pose must have shape (T, 24, 3) axis-angle, got {tuple(pose.shape)}")
     T = pose.shape[0]
     if trans is None:
         trans = torch.zeros(T, 3, dtype=torch.float64)
@@ -64,8 +62,8 @@ def _motion(pose, trans, fps):
         trans = trans[None]
     if trans.shape != (T, 3):
         raise OohmgError(f"trans must have shape ({T}, 3) to match pose, got {tuple(trans.shape)}")
-    if not (torch.isfinite(pose).all() and torch.isfinite(trans).all()):
-        raise OohmgError("pose or trans contains NaN or infinite values")
+    if not torch.isfinite(trans).all():
+        raise OohmgError("trans contains NaN or infinite values")
     try:
         fps = float(fps)
     except (TypeError, ValueError):

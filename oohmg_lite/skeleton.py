@@ -135,15 +135,18 @@ def root_relative_joints(poses: torch.Tensor) -> torch.Tensor:
 def check_poses(poses, name: str = "poses", lead: str = "N") -> torch.Tensor:
     """The kit's one check of axis-angle poses from a caller: a tensor, array or nested list -> a floating
     tensor of shape ``(lead, 24, 3)`` (same device, gradients kept), or an ``OohmgError`` that names the
-    problem. ``lead``: ``"N"`` or ``"T"`` (one leading axis, at least 1 long), ``"N?"`` (``(N, 24, 3)`` or one
-    ``(24, 3)`` pose), ``""`` (one pose), ``"..."`` (any leading axes)."""
-    want = {"": "(24, 3)", "N?": "(N, 24, 3) or (24, 3)", "...": "(..., 24, 3)"}.get(lead, f"({lead}, 24, 3)")
+    problem. ``lead``: a letter such as ``"N"`` or ``"T"`` (one leading axis, at least 1 long), the letter and
+    ``"?"`` (``(N, 24, 3)`` or one ``(24, 3)`` pose), ``""`` (one pose), ``"..."`` (any leading axes). An array
+    keeps its floating dtype (float64 stays float64); integers and lists become float32."""
+    optional = lead.endswith("?")
+    want = ("(24, 3)" if lead == "" else "(..., 24, 3)" if lead == "..." else
+            f"({lead[:-1]}, 24, 3) or (24, 3)" if optional else f"({lead}, 24, 3)")
     if not isinstance(poses, torch.Tensor):
         try:
-            poses = torch.as_tensor(poses, dtype=torch.float32)
+            poses = torch.as_tensor(poses)
         except (TypeError, ValueError, RuntimeError):
             raise OohmgError(f"{name} must be a numeric {want} axis-angle tensor, got {type(poses).__name__}") from None
-    dims = {"": (2,), "N?": (2, 3), "...": None}.get(lead, (3,))
+    dims = (2,) if lead == "" else None if lead == "..." else (2, 3) if optional else (3,)
     if (poses.shape[-2:] != (NUM_JOINTS, 3) or (dims is not None and poses.dim() not in dims)
             or (poses.dim() == 3 and dims != (2,) and poses.shape[0] == 0)):
         hint = " (21 body joints? use skeleton.full_pose)" if poses.shape[-2:] == (NUM_BODY_JOINTS, 3) else ""

@@ -10,7 +10,7 @@ is the original pipeline's five views of a pose (``render.py``), encoded view by
 Data (``build_poses``): mocap frames (``data.mocap_poses``: the shipped clips and their mirrors, root
 orientation removed, so every body faces the cameras as in the original pipeline), noisy copies of them,
 poses sampled within joint limits, and jittered poses of every named concept (``pose_sampling.concept_poses``)
-so that each concept of ``shared/concepts.md`` appears many times. Several captions per pose (different
+so that each of the 26 concepts (``posecodes.CONCEPTS``) appears many times. Several captions per pose (different
 seeds) are drawn from at random at each step. Validation holds out poses *and* caption strings: the
 held-out poses' captions are drawn with other seeds and kept only when no training caption is the same
 string, so retrieval on them measures generalisation to new phrasings, not memory.

@@ -44,7 +44,7 @@ from .errors import OohmgError
 from .motion import complete_long
 from .motion_features import FPS, from_features, keys_to_features
 from .prompts import Key, PosePrompt, PosesOfTexts, from_keys, kp_frames, with_initial_pose
-from .skeleton import forward_kinematics, root_relative_joints
+from .skeleton import check_poses, forward_kinematics, root_relative_joints
 from .texts import check_texts
 
 MAX_SECONDS = 60.0  # longest motion; past one window (3 s) it is made window by window (motion.complete_long)
@@ -298,9 +298,7 @@ def complete_kp(condition_poses: torch.Tensor, T: int = 60, initial_pose: bool =
     """The KP protocol (Sec. 2.6) for the motion model: ``(K, 24, 3)`` condition poses placed at
     ``prompts.kp_frames(K, T)`` as body-only keys (cluster poses have no meaningful root), completed.
     ``initial_pose`` off by default: KP asks whether the given poses are kept, not what else is added."""
-    c = torch.as_tensor(condition_poses, dtype=torch.float32)
-    if c.dim() != 3 or c.shape[1:] != (24, 3):
-        raise OohmgError(f"condition poses must have shape (K, 24, 3), got {tuple(c.shape)}")
+    c = check_poses(condition_poses, "condition poses", lead="K").float()
     model = _model(model)
     keys = {f: Key(p, "given", use_root=False) for f, p in zip(kp_frames(len(c), T), c)}
     prompt = PosePrompt(_check_length(T, model), keys, float(model.config.fps))

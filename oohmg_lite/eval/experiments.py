@@ -40,6 +40,7 @@ import torch
 
 from ..assets import atomic_write
 from ..errors import OohmgError
+from ..motion_features import FPS
 
 EXPERIMENTS = ("lambda", "text-vs-random", "score-vs-tpa", "methods", "completion", "paraphrases")
 
@@ -411,7 +412,7 @@ FEET = (10, 11)              # SMPL's left_foot, right_foot (the balls of the fe
 CONTACT_HEIGHT_M = 0.05      # a foot is on the floor below this height (mocap's feet rest at 0.00-0.03 m)
 
 
-def realism_stats(joints: list[torch.Tensor], fps: float = 20.0) -> dict:
+def realism_stats(joints: list[torch.Tensor], fps: float = FPS) -> dict:
     """Realism of motions ``[(T_i, 24, 3)]`` world joints, pooled over frames:
 
     - ``accel_*``: per-frame mean joint acceleration (m/s^2, second differences) -- mean, median, p95, max;
@@ -512,9 +513,9 @@ def clip_root_speeds(still_m_s: float = 0.2) -> list[dict]:
     from ..motion import VEL, to_features
     rows = []
     for name in data.list_clips():
-        c = data.resample(data.load_clip(name), 20.0)
-        speed = to_features(c.pose, c.trans, 20.0)[:, VEL].norm(dim=-1)
-        rows.append({"clip": name, "seconds": len(speed) / 20.0, "mean_speed_m_s": float(speed.mean()),
+        c = data.resample(data.load_clip(name), FPS)
+        speed = to_features(c.pose, c.trans, FPS)[:, VEL].norm(dim=-1)
+        rows.append({"clip": name, "seconds": len(speed) / FPS, "mean_speed_m_s": float(speed.mean()),
                      "still_fraction": float((speed < still_m_s).float().mean()),
                      "net_travel_m": float((c.trans[-1, [0, 2]] - c.trans[0, [0, 2]]).norm())})
     return rows
