@@ -193,6 +193,9 @@ def test_viewer_draws_the_body(probe):
         assert bottom - top > 0.5 * img.shape[0] and 0.6 < (right - left) / (bottom - top) < 1.4, \
             f"the body's pixel box {(top, bottom, left, right)} is not a standing T-pose"
         assert lab.body_mask(probe.initial_player).sum() > 2000, "the MotionPlayer canvas shows no body"
+        # Issue 11: the left limbs are tinted in the 3D views too: some of the body, far from all of it.
+        tinted = lab.left_tint_mask(img).sum() / mask.sum()
+        assert 0.05 < tinted < 0.5, f"{tinted:.0%} of the body's pixels carry the left-limb tint"
     _check(probe, "viewer_draws", check)
 
 

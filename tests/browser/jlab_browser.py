@@ -251,11 +251,18 @@ def rgb(png: bytes) -> np.ndarray:
 
 
 def body_mask(img: np.ndarray) -> np.ndarray:
-    """``(H, W)`` bool: pixels of the mannequin's wood tone (any shade), not background, not grey grid."""
+    """``(H, W)`` bool: pixels of the mannequin (any shade): its wood tone, or the blue its left limbs are
+    tinted (``viz.tint_left``); not background, not grey grid."""
     r, g, b = img[..., 0], img[..., 1], img[..., 2]
     chroma = img.max(-1) - img.min(-1)
     far = np.abs(img - np.array(BACKGROUND_RGB, np.int16)).sum(-1) > 40
-    return far & (chroma > 30) & (r > g) & (g > b)
+    return far & (chroma > 30) & (((r > g) & (g > b)) | ((b > g) & (g > r)))
+
+
+def left_tint_mask(img: np.ndarray) -> np.ndarray:
+    """``(H, W)`` bool: the mannequin's pixels in the left limbs' blue tint."""
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    return body_mask(img) & (b > g) & (g > r)
 
 
 def bbox(mask: np.ndarray):
