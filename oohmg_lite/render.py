@@ -25,8 +25,8 @@ the wall-clock rates were about 24 and 10 poses/s.
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import ctypes.util
+import hashlib
 import math
 import os
 import sys
@@ -221,8 +221,6 @@ def _pose_matrix(R: np.ndarray, position: np.ndarray) -> np.ndarray:
 
 
 def _as_poses(poses, name: str = "poses") -> tuple[torch.Tensor, bool]:
-    if isinstance(poses, np.ndarray):
-        poses = poses.astype(np.float32, copy=False)
     poses = check_poses(poses, name, lead="N?")
     single = poses.dim() == 2
     return (poses[None] if single else poses).detach().float().cpu(), single
@@ -431,7 +429,7 @@ def render_cached(poses: torch.Tensor, image_size: int, cache_dir,
     renderer = Renderer(image_size)
     shape = (len(poses), NUM_VIEWS, image_size, image_size, 3)
     out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.uint8, shape=shape)
-    with tqdm(total=len(poses), desc=f"rendering {len(poses)} poses x 5 views at {image_size}px",
+    with tqdm(total=len(poses), desc=f"rendering {len(poses)} poses x {NUM_VIEWS} views at {image_size}px",
               unit="pose") as bar:
         for s in range(0, len(poses), chunk):
             out[s:s + chunk] = renderer.render(poses[s:s + chunk], progress=False)

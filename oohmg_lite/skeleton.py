@@ -147,8 +147,8 @@ def check_poses(poses, name: str = "poses", lead: str = "N") -> torch.Tensor:
         except (TypeError, ValueError, RuntimeError):
             raise OohmgError(f"{name} must be a numeric {want} axis-angle tensor, got {type(poses).__name__}") from None
     dims = (2,) if lead == "" else None if lead == "..." else (2, 3) if optional else (3,)
-    if (poses.shape[-2:] != (NUM_JOINTS, 3) or (dims is not None and poses.dim() not in dims)
-            or (poses.dim() == 3 and dims != (2,) and poses.shape[0] == 0)):
+    batch_of_none = dims is not None and 3 in dims and poses.dim() == 3 and poses.shape[0] == 0
+    if poses.shape[-2:] != (NUM_JOINTS, 3) or (dims is not None and poses.dim() not in dims) or batch_of_none:
         hint = " (21 body joints? use skeleton.full_pose)" if poses.shape[-2:] == (NUM_BODY_JOINTS, 3) else ""
         raise OohmgError(f"{name} must have shape {want} axis-angle, got {tuple(poses.shape)}{hint}")
     if not poses.dtype.is_floating_point:

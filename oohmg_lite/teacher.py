@@ -38,6 +38,7 @@ import torch.nn.functional as F
 from tqdm.auto import tqdm
 
 from .errors import OohmgError
+from .skeleton import check_poses
 from .texts import MAX_TEXT_CHARS, check_texts  # noqa: F401 (re-exported: the teacher's rules for a text)
 
 CHECKPOINT = "teacher/mini.pt"
@@ -128,8 +129,6 @@ class Teacher:
         ``"torch"`` (``render_torch.py``: the mannequin ray-cast in torch, batched, many times faster; its
         features agree with pyrender's at cosine >= 0.98, ``tests/test_render_torch.py``). batch_size:
         poses per render call (default 64 for pyrender, 256 for torch)."""
-        from .skeleton import check_poses
-
         poses = check_poses(poses).float()
         batch_size = batch_size or (256 if renderer == "torch" else 64)
         draw = _renderer(self.image_size, renderer)

@@ -277,9 +277,10 @@ def keys_to_motion(keys: Sequence[tuple[int, object]], T: int = 60, fps: float =
         if not (isinstance(item, (tuple, list)) and len(item) == 2):
             raise OohmgError(f"each key must be a (frame, text or pose) pair, got {item!r}")
     key_texts = [x for _, x in keys if isinstance(x, str)]
-    if key_texts:
+    gen = None
+    if key_texts:  # checked before the generator is loaded, so that a bad text fails at once
         check_texts(key_texts)
-    gen = _generator(generator) if any(isinstance(x, str) for _, x in keys) else None
+        gen = _generator(generator)
     prompt = from_keys(keys, T, gen, fps)
     if initial_pose and 0 not in prompt.keys:
         prompt = with_initial_pose(prompt)
