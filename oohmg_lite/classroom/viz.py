@@ -171,9 +171,14 @@ def _rgb(hex_colour: str) -> np.ndarray:
     return np.array([int(hex_colour[i:i + 2], 16) / 255 for i in (1, 3, 5)])
 
 
+def _tinted(rgb: np.ndarray, strength: float) -> np.ndarray:
+    """``(..., 3)`` RGB in [0, 1] blended towards ``LEFT_COLOUR`` by ``strength``: the left-limb tint."""
+    return (1 - strength) * rgb + strength * _rgb(LEFT_COLOUR)
+
+
 def tint_colour(strength: float = 0.5) -> tuple:
     """The RGB of a left part of the mannequin after ``tint_left`` (before shading), for a legend."""
-    return tuple((1 - strength) * np.array(SKIN_RGB, np.float64) / 255 + strength * _rgb(LEFT_COLOUR))
+    return tuple(_tinted(np.array(SKIN_RGB, np.float64) / 255, strength))
 
 
 def tint_left(body, cluster: np.ndarray, colours, strength: float = 0.5) -> np.ndarray:
@@ -191,7 +196,7 @@ def tint_left(body, cluster: np.ndarray, colours, strength: float = 0.5) -> np.n
     share = np.bincount(cluster, weights=left_joint[np.asarray(part, dtype=np.int64)].astype(np.float64),
                         minlength=n) / np.bincount(cluster, minlength=n)
     mask = share > 0.5
-    base[mask] = (1 - strength) * base[mask] + strength * _rgb(LEFT_COLOUR)
+    base[mask] = _tinted(base[mask], strength)
     return base
 
 

@@ -98,8 +98,7 @@ def _mesh_colours(body, num_vertices: int) -> np.ndarray:
     with its left limbs tinted as in the kit's figures (``viz.tint_left``), so that left and right can be
     told apart in 3D too. A body that does not say which joint moves each vertex (SMPL's) stays untinted."""
     colours = getattr(body, "vertex_colors", None)
-    base = (np.asarray(colours, dtype=np.float64)[:, :3] / 255 if colours is not None
-            else np.tile(np.array(viz.SKIN_RGB, np.float64) / 255, (num_vertices, 1)))
+    base = None if colours is None else np.asarray(colours, dtype=np.float64)[:, :3] / 255  # None: tint_left's tone
     return viz.tint_left(body, np.arange(num_vertices), base).astype(np.float32)
 
 
