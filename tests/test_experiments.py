@@ -110,18 +110,6 @@ def test_count_cell_gives_the_count_and_its_wilson_interval():
     assert ex.count_cell(2.9 / 32, 32).startswith("2.9/32 [")  # an expected count from ties keeps a decimal
 
 
-def test_kp_cases_keeps_every_case_of_kp_table():
-    from oohmg_lite.eval import metrics
-
-    def hold_middle(c, T):                                   # the middle condition pose, held: KP1 is 0
-        return c[len(c) // 2].expand(T, -1, -1).clone()
-    cases = ex.kp_cases({"hold": hold_middle}, T=10, Ks=(1, 2), n=3)
-    table = metrics.kp_table({"hold": hold_middle}, T=10, Ks=(1, 2), n=3)
-    assert set(cases["hold"]["kp"]) == {1, 2} and cases["hold"]["kp"][1].shape == (3,)
-    assert float(cases["hold"]["kp"][1].max()) < 1e-6                # float noise of the joints
-    assert abs(float(cases["hold"]["kp"][2].mean()) - table["hold"]["kp2"]) < 1e-6
-
-
 def test_run_experiment_writes_json(tmp_path):
     out = tmp_path / "lambda.json"
     res = ex.run_experiment("lambda", ex.ExperimentConfig.quick(), out=out, progress=False)

@@ -267,3 +267,13 @@ def test_shipped_teacher_scores_matched_text_higher():
     rnd = M.teacher_score(texts, bank.poses[torch.randperm(len(bank), generator=torch.Generator().manual_seed(0))[:4]],
                           teacher)
     assert s.mean > rnd.mean
+
+
+def test_kp_cases_keeps_every_case_of_kp_table():
+    def hold_middle(c, T):                                   # the middle condition pose, held: KP1 is 0
+        return c[len(c) // 2].expand(T, -1, -1).clone()
+    cases = M.kp_cases({"hold": hold_middle}, T=10, Ks=(1, 2), n=3)
+    table = M.kp_table({"hold": hold_middle}, T=10, Ks=(1, 2), n=3)
+    assert set(cases["hold"]["kp"]) == {1, 2} and cases["hold"]["kp"][1].shape == (3,)
+    assert float(cases["hold"]["kp"][1].max()) < 1e-6                # float noise of the joints
+    assert abs(float(cases["hold"]["kp"][2].mean()) - table["hold"]["kp2"]) < 1e-6

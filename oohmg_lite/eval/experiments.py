@@ -561,23 +561,6 @@ def markdown_table(rows: list[dict], columns: list[str] | None = None, digits: i
     return "\n".join(lines)
 
 
-def kp_cases(methods: dict, T: int = 60, Ks=(1, 2, 3), n: int = 20, seed: int = 0) -> dict:
-    """``metrics.kp_table`` with every case kept, for intervals: the same ``n`` cases per K, the same
-    methods ``{name: complete(condition_poses (K, 24, 3), T) -> motion}``; returns ``{name: {"kp": {K: (n,)
-    array of KP in metres}, "ms_per_motion": float}}``."""
-    from . import metrics
-
-    clusters = metrics.condition_pose_clusters(seed=seed)
-    cases = {K: metrics.sample_kp_conditions(K, n, seed + K, clusters) for K in Ks}
-    out = {}
-    for name, complete in methods.items():
-        t0, vals = time.perf_counter(), {}
-        for K, conds in cases.items():
-            vals[K] = np.array([metrics.kp(complete(c, T), c) for c in conds])
-        out[name] = {"kp": vals, "ms_per_motion": 1000 * (time.perf_counter() - t0) / (n * len(cases))}
-    return out
-
-
 def run_experiment(name: str, config="lite", out: str | Path | None = None, progress: bool = True) -> dict:
     """Run one experiment (``name`` in ``EXPERIMENTS``, or ``"all"``) at a preset and return
     ``{"experiment", "config", "preset", "rows", "seconds", "command"}`` (for "all": ``rows`` is a dict by

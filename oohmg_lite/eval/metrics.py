@@ -38,6 +38,7 @@ import time
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -503,24 +504,32 @@ def motion_metrics_table(methods: dict[str, Callable[[list[str], int], list]], t
     return table
 
 
-def kp_table(methods: dict[str, Callable[[torch.Tensor, int], object]], T: int = 60, Ks: Sequence[int] = (1, 2, 3),
+def kp_cases(methods: dict[str, Callable[[torch.Tensor, int], object]], T: int = 60, Ks: Sequence[int] = (1, 2, 3),
              n: int = 20, seed: int = 0, clusters: torch.Tensor | None = None, space: str = "joints") -> dict:
-    """``{name: complete(condition_poses (K, 24, 3), T) -> motion}`` -> ``{name: {"kp1": ..., "kp2": ...,
-    "kp3": ..., "ms_per_motion": ...}}``: each method gets the same n cases per K (poses to be placed at
-    :func:`kp_frames`, which is the method's business)."""
+    """``{name: complete(condition_poses (K, 24, 3), T) -> motion}`` -> ``{name: {"kp": {K: (n,) float64
+    array of KP (metres), one per case}, "ms_per_motion": ...}}``: each method gets the same n cases per K
+    (poses to be placed at :func:`kp_frames`, which is the method's business); every case kept, for
+    intervals. ``ms_per_motion`` times ``complete`` alone."""
     clusters = condition_pose_clusters(seed=seed) if clusters is None else clusters
     cases = {K: sample_kp_conditions(K, n, seed + K, clusters) for K in Ks}
-    table = {}
+    out = {}
     for name, complete in methods.items():
-        row, total, count = {}, 0.0, 0
+        per_k, total, count = {}, 0.0, 0
         for K, conds in cases.items():
             vals = []
             for c in conds:
                 m, sec = _timed(complete, c, T)
                 total, count = total + sec, count + 1
                 vals.append(kp(m, c, space))
-            row[f"kp{K}"] = sum(vals) / len(vals)
-        row["ms_per_motion"] = 1000 * total / count
-        table[name] = row
-    return table
+            per_k[K] = np.array(vals, dtype=np.float64)
+        out[name] = {"kp": per_k, "ms_per_motion": 1000 * total / count}
+    return out
+
+
+def kp_table(methods: dict[str, Callable[[torch.Tensor, int], object]], T: int = 60, Ks: Sequence[int] = (1, 2, 3),
+             n: int = 20, seed: int = 0, clusters: torch.Tensor | None = None, space: str = "joints") -> dict:
+    """:func:`kp_cases` as means: ``{name: {"kp1": ..., "kp2": ..., "kp3": ..., "ms_per_motion": ...}}``."""
+    return {name: {**{f"kp{K}": sum(v.tolist()) / len(v) for K, v in r["kp"].items()},
+                   "ms_per_motion": r["ms_per_motion"]}
+            for name, r in kp_cases(methods, T, Ks, n, seed, clusters, space).items()}
 
