@@ -393,14 +393,10 @@ def pose_grid(joints=None, titles=None, ncols: int | None = None, view: str = "f
                                 skeleton=skeleton, max_faces=max_faces, panel_size=panel_size, legend=legend,
                                 left_tint=left_tint, title=title)
     view = _check_view(view)
-    if (joints is None) == (poses is None):
-        raise OohmgError("pose_grid needs exactly one of joints or poses")
-    j, verts, mesh_parts = _grid_world(joints, poses, trans, body, mesh, max_faces, left_tint)
+    j, verts, mesh_parts = _grid_world(joints, poses, trans, body, mesh, max_faces, left_tint, titles)
     if mesh:
         cluster, faces, vcol = mesh_parts
     n = len(j)
-    if titles is not None and len(titles) != n:
-        raise OohmgError(f"got {len(titles)} titles for {n} poses")
     ncols = max(1, min(n, ncols or 4))
     nrows = -(-n // ncols)
     w, h = _panel_size(view, panel_size)
@@ -429,8 +425,10 @@ def pose_grid(joints=None, titles=None, ncols: int | None = None, view: str = "f
     return fig
 
 
-def _grid_world(joints, poses, trans, body, mesh, max_faces, left_tint):
-    """pose_grid's input -> (joints (N, 24, 3), vertices or None, (cluster, faces, colours) or None)."""
+def _grid_world(joints, poses, trans, body, mesh, max_faces, left_tint, titles=None):
+    """pose_grid's input, checked -> (joints (N, 24, 3), vertices or None, (cluster, faces, colours) or None)."""
+    if (joints is None) == (poses is None):
+        raise OohmgError("pose_grid needs exactly one of joints or poses")
     verts, parts = None, None
     if poses is not None:
         j, verts = _pose_to_world(poses, trans, body, need_vertices=mesh)
@@ -446,6 +444,8 @@ def _grid_world(joints, poses, trans, body, mesh, max_faces, left_tint):
         j = as_joints(joints, batched=None)
         if j.ndim == 2:
             j = j[None]
+    if titles is not None and len(titles) != len(j):
+        raise OohmgError(f"got {len(titles)} titles for {len(j)} poses")
     return j, verts, parts
 
 
@@ -464,14 +464,10 @@ def _multi_view_grid(joints, titles, ncols, views, mesh, *, poses, trans, body, 
     if not views:
         raise OohmgError("views must name at least one view, e.g. ('front', 'side')")
     views = tuple(_check_view(v) for v in views)
-    if (joints is None) == (poses is None):
-        raise OohmgError("pose_grid needs exactly one of joints or poses")
-    j, verts, mesh_parts = _grid_world(joints, poses, trans, body, mesh, max_faces, left_tint)
+    j, verts, mesh_parts = _grid_world(joints, poses, trans, body, mesh, max_faces, left_tint, titles)
     if mesh:
         cluster, faces, vcol = mesh_parts
     n, nv = len(j), len(views)
-    if titles is not None and len(titles) != n:
-        raise OohmgError(f"got {len(titles)} titles for {n} poses")
     ncols = max(1, min(n, ncols or 4))
     pose_rows = -(-n // ncols)
     # every panel's limits are a square of one size, so square cells waste no height between the rows
