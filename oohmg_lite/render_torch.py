@@ -62,10 +62,11 @@ from .render import (AMBIENT, AZIMUTHS, BACKGROUND, CAMERA_DISTANCE, ELEVATION_D
 SAMPLES_4X = ((0.375, 0.875), (0.875, 0.625), (0.125, 0.375), (0.625, 0.125))
 _LIMB_SECTIONS = inspect.signature(body_module._limb).parameters["sections"].default
 _LIMB_CAP = inspect.signature(body_module._limb).parameters["cap"].default
-_PRIM_BITS = 5  # solid index in the low bits of a z-buffer key (32 solids at most)
+_PIECE_BITS = 6  # culling piece's index in the low bits of a fast z-buffer key (64 pieces at most)
 _FAST_REACH = 0.5  # px beyond a piece's disc that a pixel centre may lie and a sample (0.4 px off) be covered
 _FAST_MISS = 1 << 30                 # fast z-buffer: flag of a sample that its solid does not cover
 _FAST_EMPTY = torch.iinfo(torch.int32).max
+_TINY = 1e-30  # what the fast mode clamps a square root's argument to, not 0: sqrt(0) takes a slow path on CPU
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -137,8 +138,6 @@ class Solids:
         J = skeleton.rest_joints().double().numpy()
         rows = _record_solids(J)
         P = len(rows)
-        if P >= 2 ** _PRIM_BITS:
-            raise OohmgError(f"the torch renderer handles at most {2 ** _PRIM_BITS - 1} solids, got {P}")
         M, off, r0, r1, L = np.zeros((P, 3, 3)), np.zeros((P, 3)), np.zeros(P), np.zeros(P), np.zeros(P)
         sections = np.zeros(P)
         profile = np.zeros((P, 2, 2 * _LIMB_CAP + 2))  # (tau, normal angle) at each ring, see _mesh_normal
@@ -177,6 +176,8 @@ class Solids:
         # For culling only, long solids are cut into pieces about as long as they are thick, each bounded
         # by the spheres at its two ends: diagonal limbs then cover far fewer pixels than their one box.
         cuts = np.clip(np.ceil(L / (2 * np.maximum(r0, r1))), 1, 4).astype(int)
+        if cuts.sum() > 2 ** _PIECE_BITS:
+            raise OohmgError(f"the torch renderer handles at most {2 ** _PIECE_BITS} solid pieces, got {cuts.sum()}")
         self.piece_solid = torch.from_numpy(np.repeat(np.arange(P), cuts))
         a = np.concatenate([np.arange(c) / c for c in cuts])
         b = np.concatenate([np.arange(1, c + 1) / c for c in cuts])
@@ -262,7 +263,7 @@ def _cone_entry_fast(o, d, dd, ra, rb, L, s):
 
     def sphere(odc, c):
         h = odc * odc - dd * c
-        return (odc + h.clamp(min=0).sqrt_()).mul_(idd).neg_().add_((-h).clamp_(min=0).mul_(big))
+        return (odc + h.clamp(min=_TINY).sqrt_()).mul_(idd).neg_().add_((-h).clamp_(min=0).mul_(big))
 
     t = torch.minimum(sphere(od, oxy + oz * oz - ra * ra), sphere(od - L * dz, oxy + (oz - L) ** 2 - rb * rb))
     c2 = 1.0 - s * s
@@ -270,7 +271,7 @@ def _cone_entry_fast(o, d, dd, ra, rb, L, s):
     a = c2 * dd - dz * dz
     b = c2 * od_xy + (s * q) * dz
     h = b * b - a * (c2 * oxy - q * q)
-    tc = -(b + h.clamp(min=0).sqrt()) / a
+    tc = -(b + h.clamp(min=_TINY).sqrt()) / a
     z = oz + tc * dz
     pen = (-h).clamp_(min=0) + (ra * s - z).clamp_(min=0) + (z - L - rb * s).clamp_(min=0)
     return torch.minimum(t, tc.add_(pen.mul_(big)))
@@ -398,6 +399,8 @@ class TorchRenderer:
         if tint_left:
             rgb[self.solids.left] = torch.tensor(LEFT_TINT_RGB, dtype=torch.float32) / 255.0
         self._rgb = rgb
+        # A view of the background alone, uint8, from which the fast mode's images start.
+        self._background_view = (self.background * 255).round().to(torch.uint8).repeat(self.image_size ** 2)
         offs = torch.tensor(SAMPLES_4X if samples == 4 else ((0.5, 0.5),), dtype=torch.float32)
         self._sample_offsets = offs                                                             # (R, 2)
 
@@ -491,11 +494,11 @@ class TorchRenderer:
 
     # -- the fast mode ---------------------------------------------------------------------------------
     def _table(self, geo):
-        """Per (pose, view, solid) rows ``(26, N K P)`` for the fast mode: the canonical ray origin (0-2),
+        """Per (pose, view, solid) rows ``(27, N K P)`` for the fast mode: the canonical ray origin (0-2),
         the direction through pixel (0, 0)'s centre (3-5) and its steps per pixel in x and y (6-8, 9-11),
-        so that the ray through pixel ``(x, y)`` is ``d0 + x dX + y dY``; radii ``ra, rb`` (fitted, 12-13),
-        ``L`` (14), the radius' slope ``k`` (15) and ``k^2`` (16), ``sin`` (fitted, 17); then the camera ->
-        canonical map ``B`` (18-26, row-major) for shading."""
+        so that the ray through pixel ``(x, y)`` is ``d0 + x dX + y dY``; radius ``ra`` (fitted, 12), ``L``
+        (13), the radius' slope ``k`` (14) and ``k^2`` (15): all that the coverage needs; then ``rb`` and
+        ``sin`` (fitted, 16-17) and the camera -> canonical map ``B`` (18-26, row-major) for shading."""
         sol, B, o, fit = self.solids, geo["B"], geo["o"], geo["fit"]
         step, tan = 2 * self._tan / self.image_size, self._tan
         c = torch.tensor([0.5 * step - tan, tan - 0.5 * step, -1.0]).to(B)
@@ -504,7 +507,7 @@ class TorchRenderer:
         ra, rb, sn = ra * fit, rb * fit, sn * fit
         k = (rb - ra) / L.clamp(min=1e-9)
         rows = torch.cat([o, d0, B[..., 0] * step, B[..., 1] * -step,
-                          torch.stack([ra, rb, L.expand_as(ra), k, k * k, sn], -1), B.flatten(-2)], -1)
+                          torch.stack([ra, L.expand_as(ra), k, k * k, rb, sn], -1), B.flatten(-2)], -1)
         return rows.reshape(-1, 27).T.contiguous()
 
     def _fast_pairs(self, geo, tab):
@@ -513,9 +516,9 @@ class TorchRenderer:
         radius) of the segment between its projected ends, and whose foot on that segment falls in the
         piece's share of the solid's axis (the first and last pieces keep the pixels beyond the ends).
         That region is convex, so it is one run of pixels on each row: found row by row in closed form,
-        never pixel by pixel. Returns, per pair, its row's entry in ``rows`` (``tab``'s columns of the
-        pair's solid, with the direction through the row's pixel x = 0 in 3-5) and its pixel ``x`` (float),
-        ``inst`` (into ``(N, K, P)``) and ``pix`` (into ``(N, K, S, S)``)."""
+        never pixel by pixel. Returns ``rows`` (per row: ``tab``'s column of the row's solid, with the
+        direction through the row's pixel x = 0 in 3-5) and, per pair, its row in ``rows``, its pixel ``x``
+        (float), its piece (int32, within its pose and view) and ``pix`` (into ``(N, K, S, S)``)."""
         S, sol, dev = self.image_size, self.solids, geo["box"].device
         disc = geo["discs"]
         Qn = disc.shape[2]
@@ -543,15 +546,17 @@ class TorchRenderer:
         # that is empty is turned inside out by ``big`` so that it drops out of the hull.
         hA = R * R - dy * dy
         hB = R * R - (yc - by) ** 2
-        sA = hA.clamp(min=0).sqrt_() - (-hA).clamp_(min=0) * big
-        sB = hB.clamp(min=0).sqrt_() - (-hB).clamp_(min=0) * big
+        sA = hA.clamp(min=_TINY).sqrt_() - (-hA).clamp_(min=0) * big
+        sB = hB.clamp(min=_TINY).sqrt_() - (-hB).clamp_(min=0) * big
         lo, hi = torch.minimum(ax - sA, bx - sB), torch.maximum(ax + sA, bx + sB)
         # Band: 0 <= (c - A).e <= |e|^2 and |(c - A) x e| <= R |e|, with c = (x, yc).
         b1 = dy * ey - ax * ex
         l1, h1 = run(ex, b1, 0.0, ee)
         l2, h2 = run(-ey, dy * ex + ax * ey, -R * ne, R * ne)
         lb, hb = torch.maximum(l1, l2), torch.minimum(h1, h2)
-        empty = (lb - hb).clamp_(min=0) * big
+        # A segment seen (nearly) end-on, and an ellipsoid's, has no band: its inequalities degenerate to
+        # the whole line (and the end discs cover it to within ~1e-3 px).
+        empty = (lb - hb).clamp_(min=0).add_((ee < 0.05 ** 2).to(lb)) * big
         lo, hi = torch.minimum(lo, lb + empty), torch.maximum(hi, hb - empty)
         # The piece's share of the axis (a pixel on the boundary between two pieces may come twice).
         share = sol.piece_share.to(dev).index_select(0, piece % Qn)                # (rows, 2)
@@ -564,7 +569,8 @@ class TorchRenderer:
         piece, W = piece.index_select(0, keep), W.index_select(0, keep)
         x0, yc = torch.stack([x0, yc]).index_select(1, keep)
         nk = piece // Qn
-        p = sol.piece_solid.to(dev).index_select(0, piece - nk * Qn)
+        q = piece - nk * Qn
+        p = sol.piece_solid.to(dev).index_select(0, q)
         yf = yc - 0.5
         rows = tab.index_select(1, nk * sol.num + p)
         rows[3:6] += yf * rows[9:12]                                                # d at (0, y)
@@ -573,10 +579,10 @@ class TorchRenderer:
         local = torch.arange(len(row), device=dev)
         x = (x0 - start.to(x0)).index_select(0, row).add_(local.to(x0))
         pix = (nk * (S * S) + yf.long() * S + x0.long() - start).index_select(0, row).add_(local)
-        return rows, row, x, p.int().index_select(0, row), pix
+        return rows, row, x, q.int().index_select(0, row), pix
 
-    def _fast(self, geo, N):
-        """Images ``(N, K, S, S, 3)`` uint8 of the fast mode. Each (pixel, solid) pair is judged from its
+    def _fast(self, geo, out):
+        """Images of the fast mode, written into ``out (N, K, S, S, 3)`` uint8. Each (pixel, solid) pair is judged from its
         pixel-centre ray: the signed distance from the ray's line to the solid, as the spheres along its
         axis see it, ``min_z |line - (0, 0, z)| - r(z)`` over ``z`` in ``[0, L]``, in closed form (the
         squared distance to the axis point is ``D^2 + A (z - z*)^2``, and the minimand is convex in z), and its gradient
@@ -584,14 +590,14 @@ class TorchRenderer:
         solid's nearest axis point to the ray), give the distance at each of the R samples, so that a
         sample is covered where that is <= 0; its depth is where the ray enters the sphere around that axis
         point (exact for a limb seen side-on, and only used to order solids). The multisample z-buffer is a
-        ``scatter_reduce("amin")`` of one int32 key per sample: the depth in 2^-20 m above the solid's
-        index, with bit 30 set where the sample is not covered. ``_fast_resolve`` then shades each pixel's
-        visible solids once, at the pixel centre."""
-        S, K, sol = self.image_size, len(self.azimuths), self.solids
-        Pn = sol.num
+        ``scatter_reduce("amin")`` of one int32 key per sample: the depth in 2^-19 m above the pair's
+        culling piece, with bit 30 set where the sample is not covered, so that each pair's key is its own
+        (a pixel on the boundary of two pieces of a solid comes twice, and only one of them may win).
+        ``_fast_resolve`` then shades each pair that won a sample once, at the pixel centre."""
+        S, K, N = self.image_size, len(self.azimuths), len(out)
         tab = self._table(geo)
-        rows, row, x, p, pix = self._fast_pairs(geo, tab)
-        ox, oy, oz, dx, dy, dz, Xx, Xy, Xz, Yx, Yy, Yz, ra, _, L, k, k2 = rows[:17].index_select(1, row)
+        rows, row, x, q, pix = self._fast_pairs(geo, tab)
+        ox, oy, oz, dx, dy, dz, Xx, Xy, Xz, Yx, Yy, Yz, ra, L, k, k2 = rows[:16].index_select(1, row)
         dx += x * Xx
         dy += x * Xy
         dz += x * Xz
@@ -602,7 +608,7 @@ class TorchRenderer:
         iA = A.reciprocal()
         Bq = od_xy * dzi
         BA = Bq * iA
-        D2 = (ox * ox + oy * oy - od_xy * od_xy * inv - Bq * BA).clamp_(min=0.0)
+        D2 = (ox * ox + oy * oy - od_xy * od_xy * inv - Bq * BA).clamp_(min=_TINY)
         zs = oz - BA
         z = (D2 / (A * (A - k2)).clamp_(min=1e-12)).sqrt_().mul_(k).add_(zs).clamp_(min=0.0)
         z = torch.minimum(z, L)
@@ -615,59 +621,51 @@ class TorchRenderer:
         g = ts / dist.clamp(min=1e-12)
         grad = torch.stack([(wx * Xx).addcmul_(wy, Xy).addcmul_(wz, Xz), (wx * Yx).addcmul_(wy, Yy).addcmul_(wz, Yz)])
         grad *= g
-        depth = ts - (r * r - dist2).clamp_(min=0.0).mul_(inv).sqrt_()
+        depth = ts - (r * r - dist2).mul_(inv).clamp_(min=_TINY).sqrt_()
         gap = dist.sub_(r)
-        key = (depth.clamp_(0.0, 31.0).mul_(2.0 ** 20).int() << _PRIM_BITS) | p
+        key = (depth.clamp_(0.0, 31.0).mul_(2.0 ** 19).int() << _PIECE_BITS) | q
         offs = (self._sample_offsets.to(gap) - 0.5)                           # (R, 2) from the centre
         Rn = len(offs)
         sd = torch.addmm(gap[None].expand(Rn, -1), offs, grad)               # (R, T)
         miss = (sd.view(torch.int32) >> 31).bitwise_not_().bitwise_and_(_FAST_MISS)  # sd >= 0: not covered
-        n_pix = N * K * S * S
-        keys = torch.full((Rn * n_pix,), _FAST_EMPTY, dtype=torch.int32, device=gap.device)
-        idx = pix + n_pix * torch.arange(Rn, device=gap.device)[:, None]
-        keys.scatter_reduce_(0, idx.reshape(-1), miss.bitwise_or_(key).reshape(-1), "amin")
-        return self._fast_resolve(tab, keys.reshape(Rn, N * K, S, S), N)
+        miss.bitwise_or_(key)
+        keys = torch.full((Rn, N * K * S * S), _FAST_EMPTY, dtype=torch.int32, device=gap.device)
+        for i in range(Rn):
+            keys[i].scatter_reduce_(0, pix, miss[i], "amin")
+        self._fast_resolve(keys, rows, row, x, q, pix, key, out)
 
-    def _fast_resolve(self, tab, keys, N):
-        """The multisample resolve of keys ``(R, N K, S, S)``: each sample's colour is its solid's shading
-        at the pixel centre (OpenGL shades a triangle once per pixel, at the centre, for all the samples it
-        covers), the background's where no solid covers it; a pixel is the mean of its samples."""
+    def _fast_resolve(self, keys, rows, row, x, q, pix, key, out):
+        """The multisample resolve of the z-buffer ``keys (R, N K S S)`` of the pairs (``_fast``): each
+        sample's colour is its winning pair's shading at the pixel centre (OpenGL shades a triangle once per
+        pixel, at the centre, for all the samples it covers), the background's where no solid covers it; a
+        pixel is the mean of its samples. So each pair that won any sample is shaded once, and weighted by
+        how many it won; the pairs of a pixel are summed in the slot of one of them."""
         S, K, Rn = self.image_size, len(self.azimuths), keys.shape[0]
-        first = keys[0]
-        for r in range(1, Rn):
-            first = torch.minimum(first, keys[r])
-        nk, row, col = (first < _FAST_MISS).nonzero(as_tuple=True)
-        pix = (nk * S + row) * S + col
-        kk = keys.reshape(Rn, -1).index_select(1, pix)                             # (R, M)
-        first = first.view(-1)[pix]
-        mask = 2 ** _PRIM_BITS - 1
-        hit = kk < _FAST_MISS
-        other = hit & ((kk ^ first) & mask != 0)                                   # another solid than first's
-        c_first = self._fast_colour(tab, nk, row, col, first)                      # (3, M)
-        nhit = hit.sum(0)
-        nother = other.sum(0)
-        colour = c_first * (nhit - nother) + self.background.to(c_first)[:, None] * (Rn - nhit)
-        j, i = other.nonzero(as_tuple=True)
-        if len(i):
-            colour.index_add_(1, i, self._fast_colour(tab, nk[i], row[i], col[i], kk[j, i]))
-        bg = (self.background * 255).round().to(torch.uint8).to(keys.device)
-        img = bg[:, None].repeat(1, N * K * S * S)                                   # (3, N K S S)
-        img.index_copy_(1, pix, colour.mul_(255 / Rn).round_().to(torch.uint8))
-        return img.T.reshape(N, K, S, S, 3)
+        won = (keys.index_select(1, pix) == key).sum(0, dtype=torch.int32)       # samples each pair won
+        w = won.nonzero().squeeze(1)
+        pix, won, key = pix.index_select(0, w), won.index_select(0, w), key.index_select(0, w)
+        p = self.solids.piece_solid.to(pix.device).index_select(0, q.index_select(0, w))
+        colour = self._fast_colour(rows.index_select(1, row.index_select(0, w)), x.index_select(0, w), p,
+                                   pix // (S * S) % K, pix % (S * S), key)          # (3, W)
+        ids = torch.arange(len(w), dtype=torch.int32, device=pix.device)
+        slot = keys[0].index_copy_(0, pix, ids).index_select(0, pix).long()        # one winner per pixel
+        bg = self.background.to(colour)[:, None]
+        acc = torch.zeros_like(colour).index_add_(1, slot, colour.sub_(bg).mul_(won * (255 / Rn)))
+        first = (slot == ids).nonzero().squeeze(1)
+        img = out.view(-1, S * S * 3)
+        img.copy_(self._background_view.to(img.device).expand_as(img))
+        img.view(-1, 3).index_copy_(0, pix.index_select(0, first),
+                                    acc.index_select(1, first).add_(bg * 255).round_().T.to(torch.uint8))
 
-    def _fast_colour(self, tab, nk, row, col, key):
-        """Shading at the centre of pixels ``(nk, row, col)`` of the solid in fast z-buffer ``key``: where
-        the centre ray enters it (exactly, ``_cone_entry``), or, where that ray misses it (a sample on the
+    def _fast_colour(self, rows, x, p, k, pv, key):
+        """Shading at the centres of pixels ``x`` of rows ``rows`` (``_fast_pairs``) of solids ``p`` in
+        views ``k`` (pixel ``pv`` within the view) whose fast z-buffer key is ``key``: where the centre ray
+        enters the solid (exactly, ``_cone_entry``), or, where that ray misses it (a sample on the
         silhouette did not), at the key's depth, just off its outline."""
-        S, K, Pn = self.image_size, len(self.azimuths), self.solids.num
-        p = (key & (2 ** _PRIM_BITS - 1)).long()
-        t_key = (key >> _PRIM_BITS).float() * 2.0 ** -20
-        inst = nk * Pn + p
-        (ox, oy, oz, dx, dy, dz, Xx, Xy, Xz, Yx, Yy, Yz, ra, rb, L, k, _, sn,
-         b00, b01, b02, b10, b11, b12, b20, b21, b22) = tab.index_select(1, inst)
-        xf, yf = col.to(ox), row.to(ox)
-        d = [dx.addcmul_(xf, Xx).addcmul_(yf, Yx), dy.addcmul_(xf, Xy).addcmul_(yf, Yy),
-             dz.addcmul_(xf, Xz).addcmul_(yf, Yz)]
+        t_key = (key >> _PIECE_BITS).float() * 2.0 ** -19
+        (ox, oy, oz, dx, dy, dz, Xx, Xy, Xz, _, _, _, ra, L, _, _, rb, sn,
+         b00, b01, b02, b10, b11, b12, b20, b21, b22) = rows
+        d = [dx.addcmul_(x, Xx), dy.addcmul_(x, Xy), dz.addcmul_(x, Xz)]
         o = [ox, oy, oz]
         dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
         t = torch.minimum(_cone_entry_fast(o, d, dd, ra, rb, L, sn), t_key)   # t_key: a miss (or deeper)
@@ -675,15 +673,15 @@ class TorchRenderer:
         # The normal: an ellipsoid's is u itself (its canonical form is the unit sphere), a limb's is the
         # mesh's interpolated vertex normal (left unnormalised: only its direction matters below).
         mx, my, mz = _mesh_normal_parts(u, L, self._profile_flat.to(ox), p)
-        smooth = self._smooth_f.to(ox)[p]
+        smooth = self._smooth_f.to(ox).index_select(0, p)
         nx, ny, nz = (m + smooth * (uc - m) for m, uc in zip((mx, my, mz), u))
         # Camera-space normal: normals map from canonical to camera by B^T (B: camera -> canonical).
         cx = b00 * nx + b10 * ny + b20 * nz
         cy = b01 * nx + b11 * ny + b21 * nz
         cz = b02 * nx + b12 * ny + b22 * nz
         s = (cx * cx + cy * cy + cz * cz).clamp_(min=1e-24).rsqrt_()
-        vx, vy, vz = self._view_cam.to(ox).index_select(1, row * S + col)
-        lx, ly, lz = self._light_cam.T.to(ox).index_select(1, nk % K)
+        vx, vy, vz = self._view_cam.to(ox).index_select(1, pv)
+        lx, ly, lz = self._light_cam.T.to(ox).index_select(1, k)
         return _shade_parts(cx * s, cy * s, cz * s, vx, vy, vz, lx, ly, lz,
                             self._rgb.T.to(ox).index_select(1, p))
 
@@ -776,15 +774,17 @@ class TorchRenderer:
         float images in [0, 1] with gradients w.r.t. ``poses``."""
         P, T, single = _check(poses, trans)
         with torch.set_grad_enabled(differentiable and torch.is_grad_enabled()):
-            out = []
+            S, K = self.image_size, len(self.azimuths)
+            img = [] if differentiable else torch.empty(len(P), K, S, S, 3, dtype=torch.uint8, device=P.device)
             for a in range(0, len(P), self.chunk):
                 p, t = P[a:a + self.chunk], None if T is None else T[a:a + self.chunk]
                 geo = self._setup(p, t)
                 if differentiable:
-                    out.append(self._soft(geo, len(p)))
+                    img.append(self._soft(geo, len(p)))
                 else:
-                    out.append(self._fast(geo, len(p)))
-            img = torch.cat(out)
+                    self._fast(geo, img[a:a + self.chunk])
+            if differentiable:
+                img = torch.cat(img)
         return img[0] if single else img
 
     __call__ = render
