@@ -266,6 +266,8 @@ def cmd_motion(a) -> None:
         raise OohmgError(f"--seed works with --method oohmg only: {a.method} has no latent to sample")
     if a.method != "oohmg" and a.no_initial_pose:
         raise OohmgError(f"--no-initial-pose works with --method oohmg only: {a.method} never adds an initial pose")
+    if a.method != "oohmg" and a.no_root_path:
+        raise OohmgError(f"--no-root-path works with --method oohmg only: {a.method} has no root path to leave out")
     outputs = _motion_outputs(a, len(jobs))
     torch.manual_seed(0)
     if a.method == "oohmg":
@@ -278,10 +280,11 @@ def cmd_motion(a) -> None:
                                      f"({MODEL_FPS:g} fps); at --fps {a.fps:g} put keys at least "
                                      f"{math.ceil(a.fps / MODEL_FPS)} frames apart")
             motions = [text2motion.keys_to_motion(model_keys, T=model_frames, initial_pose=not a.no_initial_pose,
-                                                  seed=a.seed)]
+                                                  seed=a.seed, root_path=not a.no_root_path)]
         else:
             motions = text2motion.text_to_motion([j["text"] for j in jobs], T=model_frames,
-                                                 initial_pose=not a.no_initial_pose, seed=a.seed)
+                                                 initial_pose=not a.no_initial_pose, seed=a.seed,
+                                                 root_path=not a.no_root_path)
         pairs = [(m.pose, m.trans) for m in motions]
     else:
         from .eval import baselines
@@ -548,6 +551,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=_seed, default=None,
                    help="oohmg only: sample the motion latent with this seed (default: latent 0, the paper's inference)")
     s.add_argument("--no-initial-pose", action="store_true", help="leave out the prior's initial pose at frame 0 (--method oohmg only; the baselines never add one)")
+    s.add_argument("--no-root-path", action="store_true",
+                   help="oohmg only: let the motion model move the root itself (the paper's way) instead of the "
+                        "prompt's root path (held poses stay in place, steps walk forward)")
     s.add_argument("--method", choices=MOTION_METHODS, default="oohmg")
     s.add_argument("--jsonl", action="store_true", help="one JSON object per motion (the default output)")
     s.add_argument("--bvh", metavar="FILE", help="also write BVH (FILE_0.bvh, FILE_1.bvh... for several)")

@@ -114,6 +114,9 @@ class MotionConfig:
     cubic_base: bool = False     # the residual's base: Catmull-Rom through the keys instead of linear
     lambda_residual: float = 0.0  # weight of the mean squared residual: only move off the base where it pays
     p_vel: float = 0.0           # probability that a sample's keys also give the root velocities (a key channel)
+    p_vel_track: float = 0.0     # probability that a sample gives its root velocities at every frame (a root path)
+    p_hold: float = 0.0          # probability that a sample comes to rest (or starts from rest) on one of its frames
+    loop_frames: int = 0         # cyclic clips (walk, run, ...) repeated to at least this many frames; 0: as they are
     seed: int = 0
 
     @classmethod
@@ -233,6 +236,11 @@ class MaskedMotionModel(nn.Module):
             gate[..., :ROOT.stop] = torch.where(defined[..., :ROOT.stop], g, torch.ones_like(g))
             res = res * gate
         out = base + res   # base is 0 where nothing is known: predicted outright there
+        # Root velocities the prompt gives (a root path: ``p_vel_track``, ``PosePrompt.root_velocity``) are
+        # kept exactly: the pelvis goes where it is told, and a held pose (velocity 0) does not drift.
+        given = torch.zeros_like(known)
+        given[..., VEL.start:YAW_VEL + 1] = known[..., VEL.start:YAW_VEL + 1]
+        out = torch.where(given, base, out)
         return (out, res) if return_residual else out
 
     def forward(self, x: torch.Tensor, known: torch.Tensor, pad: torch.Tensor | None = None,

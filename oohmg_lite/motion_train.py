@@ -66,12 +66,50 @@ def motion_sequences(config: MotionConfig, clips=None) -> dict[str, list[torch.T
                 r = data.resample(cc, config.fps / s)
                 f = to_features(r.pose, r.trans, config.fps)
                 cut = len(f) if held else max(2, int(round(len(f) * (1 - config.val_fraction))))
-                out["train"].append(f[:cut])
+                out["train"].append(_looped(f[:cut], config.loop_frames))
                 out["names"].append(f"{cc.name}@{s}")
                 if not held:
                     out["val"].append(f[cut:])
                     out["val_names"].append(f"{cc.name}@{s}[{cut}:]")
     return out
+
+
+CYCLE_M = 0.08         # a clip whose last frame's body is this close to its first (mean per joint) is a cycle
+HOLD_FOOT_M = 0.05     # a frame can be held still if its lowest joint is this close to the floor ...
+HOLD_SPEED_M_S = 0.5   # ... and its root moves slower than this
+
+
+def _looped(f: torch.Tensor, frames: int) -> torch.Tensor:
+    """A cyclic clip (last body within ``CYCLE_M`` of the first; DeepMimic loops them: walk, run, dances,
+    ...) repeated until it has at least ``frames`` frames; other clips as they are. The features hold no
+    heading or position, only velocities, so the cycles join where the body does: the last frame of one
+    cycle is the first of the next. Long walks for the motion model, from a 1.3-s walk cycle."""
+    if frames <= len(f) or float(body_error(f[:1], f[-1:])) > CYCLE_M:
+        return f
+    reps = -(-(frames - 1) // (len(f) - 1))
+    return torch.cat([f[:-1]] * reps + [f[-1:]])
+
+
+def _holdable(s: torch.Tensor) -> torch.Tensor:
+    """``(T,)`` bool: frames a person could hold still -- standing on the floor (lowest joint within
+    ``HOLD_FOOT_M`` of it) and slow (root under ``HOLD_SPEED_M_S``), not mid-air or mid-stride."""
+    from .motion_features import feature_joints
+    low = feature_joints(s, trajectory=False)[..., 1].amin(-1)
+    return (low < HOLD_FOOT_M) & (s[:, VEL].norm(dim=-1) < HOLD_SPEED_M_S)
+
+
+def _hold(x: torch.Tensor, L: int, still: torch.Tensor, gen: torch.Generator) -> bool:
+    """Make the crop ``x[:L]`` come to rest on one of its ``still`` frames (or, half the time, start from
+    rest there): the frames after (before) it repeat its body, height and tilt with zero root velocity.
+    The kit's mocap has no clip that holds still (notebook 04): this is how the model sees a held pose."""
+    idx = still[:L].nonzero().flatten()
+    if len(idx) == 0:
+        return False
+    h = int(idx[int(torch.randint(len(idx), (1,), generator=gen))])
+    span = slice(h, L) if torch.rand(1, generator=gen) < 0.5 else slice(0, h + 1)
+    x[span] = x[h]
+    x[span, VEL.start:YAW_VEL + 1] = 0
+    return True
 
 
 def make_batch_fn(seqs: list[torch.Tensor], config: MotionConfig):
@@ -82,12 +120,14 @@ def make_batch_fn(seqs: list[torch.Tensor], config: MotionConfig):
     weights = lens.float()
     # R[1, 1] of the heading-free root: cos of the pelvis's tilt from upright
     upright = [rotation_6d_to_matrix(s[:, ROOT])[:, 1, 1] > math.cos(math.pi / 4) for s in seqs]
+    still = [_holdable(s) for s in seqs] if config.p_hold > 0 else None
 
     def batch_fn(step: int, B: int, gen: torch.Generator) -> dict:
         x = torch.zeros(B, W, NUM_FEATURES)
         pad = torch.ones(B, W, dtype=torch.bool)
         frames = torch.zeros(B, W, dtype=torch.bool)
         root = torch.rand(B, generator=gen) < config.p_root
+        track = torch.zeros(B, dtype=torch.bool)
         idx = torch.multinomial(weights, B, replacement=True, generator=gen)
         for b in range(B):
             s = seqs[int(idx[b])]
@@ -97,6 +137,9 @@ def make_batch_fn(seqs: list[torch.Tensor], config: MotionConfig):
             start = int(torch.randint(0, len(s) - L + 1, (1,), generator=gen))
             x[b, :L] = s[start:start + L]
             pad[b, :L] = False
+            if still is not None and torch.rand(1, generator=gen) < config.p_hold:
+                # a held sample always gives its root path: velocity 0 is what says "stay"
+                track[b] = _hold(x[b], L, still[int(idx[b])][start:start + L], gen)
             if torch.rand(1, generator=gen) < config.p_dense:
                 # dense keys too, so that the residual to the interpolation shrinks as the keys close in
                 g = int(torch.randint(2, config.max_dense_gap + 1, (1,), generator=gen))
@@ -116,6 +159,9 @@ def make_batch_fn(seqs: list[torch.Tensor], config: MotionConfig):
         if config.p_vel > 0:  # drawn only when used, so the batches of older configs stay the same
             vel = torch.rand(B, generator=gen) < config.p_vel
             known[..., VEL.start:YAW_VEL + 1] = frames[..., None] & vel[:, None, None]
+        if config.p_vel_track > 0:
+            track |= torch.rand(B, generator=gen) < config.p_vel_track
+            known[..., VEL.start:YAW_VEL + 1] |= (track[:, None] & ~pad)[..., None]
         zero = torch.rand(B, generator=gen) < config.p_zero_latent
         # Trim to the longest crop: the padding past it would only cost attention time.
         n = int((~pad).sum(1).max())

@@ -55,6 +55,7 @@ class PosePrompt:
     length: int
     keys: dict[int, Key] = field(default_factory=dict)
     fps: float = FPS
+    root_velocity: torch.Tensor | None = None  # (T, 3): the root path, see with_root_path; None: the model's own
 
     def __post_init__(self):
         if not isinstance(self.length, int) or self.length < 2:
@@ -69,6 +70,12 @@ class PosePrompt:
                 raise OohmgError(f"keys[{f}].source must be one of {SOURCES}, got {k.source!r}")
             k.pose = _as_pose(k.pose, f"keys[{f}].pose")
         self.keys = dict(sorted(self.keys.items()))
+        if self.root_velocity is not None:
+            v = torch.as_tensor(self.root_velocity, dtype=torch.float32)
+            if v.shape != (self.length, 3) or not torch.isfinite(v).all():
+                raise OohmgError(f"root_velocity must be a finite ({self.length}, 3) tensor (sideways and forward "
+                                 f"speed in m/s, turning in rad/s, per frame), got shape {tuple(v.shape)}")
+            self.root_velocity = v
 
     @property
     def T(self) -> int:
@@ -101,7 +108,11 @@ class PosePrompt:
             parts.append("." * -(-gap // 4) + f"[{k.label}@{f}]")
             prev = f
         parts.append("." * -(-(self.length - prev - 1) // 4))
-        return f"PosePrompt(T={self.length}): " + "".join(parts)
+        path = ""
+        if self.root_velocity is not None:
+            top = float(self.root_velocity[:, :2].norm(dim=-1).max())
+            path = " | root path: " + (f"travels, up to {top:.2f} m/s" if top > 0 else "stays in place")
+        return f"PosePrompt(T={self.length}): " + "".join(parts) + path
 
 
 # ------------------------------------------------------------------------------------------------- helpers
@@ -201,7 +212,7 @@ def with_initial_pose(prompt: PosePrompt, pose=None) -> PosePrompt:
         from .prior import load_prior  # the prior is a lower layer; loaded only when needed
         pose = load_prior().initial_pose()
     keys = {0: Key(_as_pose(pose, "initial pose"), "initial pose"), **prompt.keys}
-    return PosePrompt(prompt.length, keys, prompt.fps)
+    return PosePrompt(prompt.length, keys, prompt.fps, prompt.root_velocity)
 
 
 def kp_frames(K: int, T: int) -> list[int]:
@@ -209,3 +220,133 @@ def kp_frames(K: int, T: int) -> list[int]:
     if K < 1 or T < K:
         raise OohmgError(f"cannot place {K} poses in {T} frames")
     return [min(T - 1, round((k + 1) * T / (K + 1))) for k in range(K)]
+
+
+# ------------------------------------------------------------------------------------------- the root path
+# The kit's mocap has no clip that holds still and no walk longer than one 1.3-s cycle (notebook 04), so
+# the motion model cannot learn from it alone that a held pose stays in place or that a step keeps walking.
+# A prompt can say both: a root path (the root's velocity at every frame, which the model keeps) and, for a
+# pose that is a step, the steps themselves as keys. A rule of the kit's prompts, not of the paper.
+_MOCAP: dict = {}
+LEGS = [1, 2, 4, 5, 7, 8, 10, 11]  # hips, knees, ankles, feet: what a passing pose takes from the mocap
+PLANTED_M, LIFTED_M = 0.05, 0.08    # a foot on the floor / lifted off it (heights of the ball of the foot)
+
+
+def is_step(poses: torch.Tensor) -> torch.Tensor:
+    """``(K, 24, 3)`` poses -> ``(K,)`` bool: the pose is a step (``posecodes``' "stride": one foot forward,
+    one back, both low, the body upright -- as in walking; a lunge is not one)."""
+    from .posecodes import CONCEPTS, concept_matrix
+    from .skeleton import forward_kinematics
+    return torch.as_tensor(concept_matrix(forward_kinematics(poses.float()))[:, CONCEPTS.index("stride")])
+
+
+def _mocap() -> dict:
+    """What the mocap says about steps, computed once from every clip and its mirror at the model's rate:
+    ``step_speed`` (the median root speed of its frames that are steps, m/s) and ``passing`` ({0: left,
+    1: right foot swinging} -> poses in which that foot is lifted beside the planted one while the root
+    moves: the middle of a step)."""
+    if not _MOCAP:
+        from . import data
+        from .motion_features import VEL, to_features
+        from .skeleton import forward_kinematics, root_relative_joints
+        speeds, passing = [], {0: [], 1: []}
+        for c in data.load_clips():
+            for cc in (c, data.mirror_clip(c)):
+                r = data.resample(cc, FPS)
+                speed = to_features(r.pose, r.trans, FPS)[:, VEL].norm(dim=-1)
+                speeds.append(speed[is_step(r.pose)])
+                height = forward_kinematics(r.pose, r.trans)[:, [10, 11], 1]
+                rel = root_relative_joints(r.pose)
+                beside = (rel[:, 10, 2] - rel[:, 11, 2]).abs() < 0.15
+                for sw in (0, 1):
+                    ok = (height[:, sw] > LIFTED_M) & (height[:, 1 - sw] < PLANTED_M) & beside & (speed > 0.5)
+                    passing[sw].append(r.pose[ok])
+        _MOCAP["step_speed"] = float(torch.cat(speeds).median())
+        _MOCAP["passing"] = {k: torch.cat(v) for k, v in passing.items()}
+    return _MOCAP
+
+
+def step_speed() -> float:
+    """The median horizontal root speed (m/s) of the mocap's frames whose pose is a step (``is_step``)."""
+    return _mocap()["step_speed"]
+
+
+def step_frames(pose: torch.Tensor, fps: float = FPS) -> int:
+    """Frames from one step to the next for a step ``pose``: the time its step length (how far apart the
+    ankles are, front to back) takes at ``step_speed()``, 6 to 30 frames at 20 fps."""
+    from .skeleton import JOINT_INDEX, root_relative_joints
+    j = root_relative_joints(pose.float()[None])[0]
+    length = float((j[JOINT_INDEX["left_ankle"], 2] - j[JOINT_INDEX["right_ankle"], 2]).abs())
+    return int(min(1.5 * fps, max(0.3 * fps, round(fps * length / step_speed()))))
+
+
+def passing_pose(step: torch.Tensor, next_step: torch.Tensor) -> torch.Tensor:
+    """The middle of the step from ``step`` to ``next_step`` (both ``(24, 3)``): halfway between them (every
+    joint slerped), with the legs of the nearest mocap passing pose whose swinging foot is the one that
+    goes from behind to in front -- so the foot leaves the floor instead of sliding along it."""
+    from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, slerp_matrix
+    from .skeleton import JOINT_INDEX, root_relative_joints
+    mid = matrix_to_axis_angle(slerp_matrix(axis_angle_to_matrix(step), axis_angle_to_matrix(next_step),
+                                            torch.full((NUM_JOINTS, 1), 0.5)))
+    j = root_relative_joints(step[None])[0]
+    swing = 1 if j[JOINT_INDEX["left_ankle"], 2] > j[JOINT_INDEX["right_ankle"], 2] else 0  # the foot behind
+    cand = _mocap()["passing"][swing]
+    if not len(cand):
+        return mid
+    d = (root_relative_joints(cand)[:, LEGS] - root_relative_joints(mid[None])[0, LEGS]).norm(dim=-1).mean(-1)
+    mid[LEGS] = cand[int(d.argmin())][LEGS]
+    return mid
+
+
+def with_root_path(prompt: PosePrompt, velocity: torch.Tensor | None = None) -> PosePrompt:
+    """A copy of ``prompt`` with a root path: ``velocity (T, 3)`` per frame (sideways and forward speed in
+    m/s in the body's heading frame, turning in rad/s), given to the motion model at every frame.
+
+    Default: from the key poses. No text's key is a step (``is_step``): speed 0 everywhere -- a held pose
+    stays in place. A text's key that is a step walks: the stretch it governs (from one step after the previous key
+    that is not a step, or the start, to one step before the next one, or the end) gets a key every half
+    step (``step_frames``): the step pose, a passing pose (``passing_pose``), the step mirrored
+    (``skeleton.mirror_pose``: the other foot in front), the other passing pose, and so on, anchored on the
+    step key; and forward speed ``step_speed()`` (ramping up and down over one step). Where the path
+    moves, ``text2motion`` lets the planted foot carry the pelvis (``text2motion.plant_feet``).
+    """
+    if not isinstance(prompt, PosePrompt):
+        raise OohmgError(f"with_root_path takes a PosePrompt, got {type(prompt).__name__}")
+    if velocity is not None:
+        return PosePrompt(prompt.length, dict(prompt.keys), prompt.fps, velocity)
+    if not prompt.keys:
+        raise OohmgError("with_root_path needs a prompt with at least one key")
+    from .skeleton import mirror_pose
+    T = prompt.length
+    frames, ks = list(prompt.keys), list(prompt.keys.values())
+    # Only a text's pose walks: the text-to-pose generator gives one pose for "walking", while poses a user
+    # gives are their own keys (a step among them is kept as given, with the root held).
+    steps = [bool(s) and k.source == "text" for s, k in zip(is_step(torch.stack([k.pose for k in ks])), ks)]
+    # A step repeated (text_prompts puts a text's pose in every 3 s) is one walk, not a restart every 3 s.
+    keep = [not (steps[i] and i and steps[i - 1] and torch.equal(ks[i].pose, ks[i - 1].pose)) for i in range(len(ks))]
+    frames, ks, steps = ([x for x, k in zip(xs, keep) if k] for xs in (frames, ks, steps))
+    keys, speed = dict(zip(frames, ks)), torch.zeros(T)
+    t = torch.arange(T, dtype=torch.float32)
+    for i, (f, k) in enumerate(zip(frames, ks)):
+        if not steps[i]:
+            continue
+        n = step_frames(k.pose, prompt.fps)
+        # its stretch: to one step from a held key, halfway to another step, or to the prompt's end
+        lo = 0 if i == 0 else (frames[i - 1] + n if not steps[i - 1] else (frames[i - 1] + f) // 2 + 1)
+        hi = T - 1 if i == len(frames) - 1 else (frames[i + 1] - n if not steps[i + 1] else (f + frames[i + 1]) // 2)
+        if lo > hi:
+            continue
+        cycle = [k.pose, None, mirror_pose(k.pose), None]
+        cycle[1], cycle[3] = passing_pose(cycle[0], cycle[2]), passing_pose(cycle[2], cycle[0])
+        half = n / 2
+        for q in range(-int((f - lo) // half), int((hi - f) // half) + 1):
+            g = int(round(f + q * half))
+            if lo <= g <= hi and g not in keys:
+                keys[g] = Key(cycle[q % 4], k.source, k.text)
+        up = (t - (lo - n)) / n if lo > 0 else torch.ones(T)        # ramp up from a held key, not at the start
+        down = ((hi + n) - t) / n if hi < T - 1 else torch.ones(T)
+        inside = (t >= lo - n) & (t <= hi + n)
+        speed = torch.maximum(speed, torch.where(inside, torch.minimum(up, down).clamp(0, 1), torch.zeros(T)) * step_speed())
+    v = torch.zeros(T, 3)
+    v[:, 1] = speed
+    return PosePrompt(T, keys, prompt.fps, v)

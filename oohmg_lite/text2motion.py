@@ -42,8 +42,8 @@ import torch
 
 from .errors import OohmgError
 from .motion import complete_long
-from .motion_features import FPS, from_features, keys_to_features
-from .prompts import Key, PosePrompt, PosesOfTexts, from_keys, kp_frames, with_initial_pose
+from .motion_features import FPS, VEL, YAW_VEL, from_features, keys_to_features
+from .prompts import Key, PosePrompt, PosesOfTexts, from_keys, kp_frames, with_initial_pose, with_root_path
 from .skeleton import check_poses, forward_kinematics, root_relative_joints
 from .texts import check_texts
 
@@ -148,8 +148,12 @@ def prompt_features(prompt: PosePrompt, fps: float = FPS) -> tuple[torch.Tensor,
         raise OohmgError(f"expected a PosePrompt, got {type(prompt).__name__}")
     if not prompt.keys:
         raise OohmgError("the prompt has no key poses: nothing to complete")
-    return keys_to_features({t: k.pose for t, k in prompt.keys.items()}, prompt.length,
-                            {t: k.use_root for t, k in prompt.keys.items()}, fps)
+    known, mask = keys_to_features({t: k.pose for t, k in prompt.keys.items()}, prompt.length,
+                                   {t: k.use_root for t, k in prompt.keys.items()}, fps)
+    if prompt.root_velocity is not None:  # the root path (prompts.with_root_path): given at every frame
+        known[:, VEL.start:YAW_VEL + 1] = prompt.root_velocity
+        mask[:, VEL.start:YAW_VEL + 1] = True
+    return known, mask
 
 
 @torch.no_grad()
@@ -180,6 +184,25 @@ def _latents(n: int, model, seed: int | None) -> torch.Tensor | None:
     return torch.randn(n, model.config.latent_dim, generator=g)
 
 
+def plant_feet(feats: torch.Tensor, moving: torch.Tensor, fps: float = FPS) -> torch.Tensor:
+    """``(T, 136)`` features, ``moving (T,)`` bool -> features whose root moves, at the ``moving`` frames, so
+    that the lower foot stays where it is on the floor: the pelvis is carried by the planted foot, as in
+    walking, instead of gliding at a set speed while the feet slide. Its horizontal velocity there becomes
+    minus the planted foot's (the ball of the lower foot, in the body's heading frame); turning and the
+    other frames are left as they are."""
+    from .motion_features import feature_joints
+    if not bool(moving.any()):
+        return feats
+    feet = feature_joints(feats, fps, trajectory=False)[:, [10, 11]]   # pelvis over the origin, heading 0
+    low = feet[:-1, :, 1].argmin(-1)                                    # the planted foot of each frame
+    t = torch.arange(len(feats) - 1)
+    step = feet[t + 1, low][:, [0, 2]] - feet[t, low][:, [0, 2]]
+    v = -torch.cat([step, step[-1:]]) * fps
+    out = feats.clone()
+    out[moving, VEL] = v[moving].to(out.dtype)
+    return out
+
+
 def generate_motions_from_prompts(prompts: Sequence[PosePrompt], model=None, seed: int | None = None) -> list[Motion]:
     """Complete several prompts in one pass of the motion model (prompts of one length are batched)."""
     model = _model(model)
@@ -199,7 +222,11 @@ def generate_motions_from_prompts(prompts: Sequence[PosePrompt], model=None, see
         known = torch.stack([k for k, _ in feats])
         mask = torch.stack([m for _, m in feats])
         z = None if z_all is None else z_all[idx]
-        pose, trans = from_features(_complete(model, known, mask, z).cpu(), fps)
+        feats = _complete(model, known, mask, z).cpu()
+        for j, i in enumerate(idx):
+            if prompts[i].root_velocity is not None:
+                feats[j] = plant_feet(feats[j], prompts[i].root_velocity[:, :2].norm(dim=-1) > 0, fps)
+        pose, trans = from_features(feats, fps)
         for j, i in enumerate(idx):
             out[i] = Motion(pose[j], trans[j], fps, prompts[i])
     return out
@@ -218,14 +245,18 @@ def generate_motion(prompt: PosePrompt, model=None, seed: int | None = None) -> 
 
 
 def text_prompts(texts: Sequence[str], T: int = 60, initial_pose: bool = True,
-                 generator: PosesOfTexts | None = None, fps: float = FPS, window: int = 60) -> list[PosePrompt]:
+                 generator: PosesOfTexts | None = None, fps: float = FPS, window: int = 60,
+                 root_path: bool = True) -> list[PosePrompt]:
     """The paper's prompt for each text: its generated pose at frame ``T // 2`` (``prompts.pose_prompt``)
     and, with ``initial_pose``, the prior's zero-latent pose at frame 0 (``prompts.with_initial_pose``).
     The generator is called once for all texts.
 
     Longer than a window (``window``, 60 frames = 3 s; a deviation, the paper's motions fit one): the
     pose goes in the middle of every window-long stretch (frames 30, 90, 150, ...), so that each 3 s
-    of the motion is the paper's prompt and the text holds all along."""
+    of the motion is the paper's prompt and the text holds all along.
+
+    root_path: give the motion model the root path of the keys (``prompts.with_root_path``: a held pose
+    stays in place, a step walks); False: the model predicts the root's motion itself, the paper's way."""
     texts, _ = _check_texts(texts)
     poses = _generator(generator)(texts)
     if not isinstance(poses, torch.Tensor) or poses.dim() != 3 or poses.shape[0] != len(texts):
@@ -239,35 +270,40 @@ def text_prompts(texts: Sequence[str], T: int = 60, initial_pose: bool = True,
     out = []
     for text, pose in zip(texts, poses):
         p = PosePrompt(T, {f: Key(pose, "text", text) for f in frames}, fps)
-        out.append(with_initial_pose(p, init) if initial_pose else p)
+        p = with_initial_pose(p, init) if initial_pose else p
+        out.append(with_root_path(p) if root_path else p)
     return out
 
 
 def text_to_motion(texts, T: int = 60, fps: float = FPS, initial_pose: bool = True,
-                   generator: PosesOfTexts | None = None, model=None, seed: int | None = None):
+                   generator: PosesOfTexts | None = None, model=None, seed: int | None = None,
+                   root_path: bool = True):
     """Text(s) -> :class:`Motion` (a list of them for a list of texts), the paper's way (Sec. 2.2).
 
     T: frames, in ``[2, max_frames()]`` (60 = 3 s at 20 fps; up to ``MAX_SECONDS``, window by window);
     fps: must be the model's (20);
     initial_pose: add the initial pose at frame 0 (default, the paper's choice; Table 3);
     generator: ``list[str] -> (N, 24, 3)`` (default ``load_text2pose().generate``); model: the motion
-    model (default ``load_motion_model()``); seed: see :func:`generate_motion`.
+    model (default ``load_motion_model()``); seed: see :func:`generate_motion`; root_path: see
+    :func:`text_prompts` (on by default: held poses stay in place, steps walk).
     """
     texts, single = _check_texts(texts)
     model = _model(model)
     T = _check_length(T, model)
     fps = _check_fps(fps, model)
-    prompts = text_prompts(texts, T, initial_pose, generator, fps, model.config.window)
+    prompts = text_prompts(texts, T, initial_pose, generator, fps, model.config.window, root_path)
     motions = generate_motions_from_prompts(prompts, model, seed)
     return motions[0] if single else motions
 
 
 def keys_to_motion(keys: Sequence[tuple[int, object]], T: int = 60, fps: float = FPS, initial_pose: bool = True,
-                   generator: PosesOfTexts | None = None, model=None, seed: int | None = None) -> Motion:
+                   generator: PosesOfTexts | None = None, model=None, seed: int | None = None,
+                   root_path: bool = True) -> Motion:
     """``[(frame, text or (24, 3) / (21, 3) pose), ...]`` -> :class:`Motion`.
 
     Texts go through ``generator`` (loaded only when a key is a text). With ``initial_pose`` the initial
-    pose goes to frame 0 unless a key is already there: then the user's key is the start.
+    pose goes to frame 0 unless a key is already there: then the user's key is the start. root_path: see
+    :func:`text_prompts`.
     """
     model = _model(model)
     T = _check_length(T, model)
@@ -284,6 +320,8 @@ def keys_to_motion(keys: Sequence[tuple[int, object]], T: int = 60, fps: float =
     prompt = from_keys(keys, T, gen, fps)
     if initial_pose and 0 not in prompt.keys:
         prompt = with_initial_pose(prompt)
+    if root_path:
+        prompt = with_root_path(prompt)
     return generate_motion(prompt, model, seed)
 
 

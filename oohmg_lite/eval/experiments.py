@@ -521,6 +521,90 @@ def clip_root_speeds(still_m_s: float = 0.2) -> list[dict]:
     return rows
 
 
+MOTION_PROMPTS = "texts/motion_prompts_heldout.jsonl"
+HOLD_RADIUS_M = 0.5          # issue 10: a held pose keeps its pelvis this close to where it started
+WALK_MIN_SWAPS = 8           # ... and a locomotion text, over 15 s, swaps its lead foot this often
+WALK_MIN_TRAVEL_M = 3.0      # ... and travels this far
+
+
+def load_motion_prompts(path=MOTION_PROMPTS) -> list[dict]:
+    """The held-out motion texts: JSON lines ``{"text", "kind"}``, kind ``"hold"`` (a pose to hold) or
+    ``"locomotion"`` (walk, run, stroll, march, jog, ...), written by hand without the captioner in view."""
+    from ..assets import asset_path, read_manifest
+    p = asset_path(path) if str(path) in read_manifest()["files"] else Path(path)
+    rows = []
+    for n, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1):
+        if line.strip():
+            try:
+                r = json.loads(line)
+                rows.append({"text": str(r["text"]), "kind": str(r["kind"])})
+            except (json.JSONDecodeError, KeyError, TypeError):
+                raise OohmgError(f"{p}:{n} is not a JSON object with 'text' and 'kind'") from None
+            if rows[-1]["kind"] not in ("hold", "locomotion"):
+                raise OohmgError(f"{p}:{n}: kind must be 'hold' or 'locomotion', got {rows[-1]['kind']!r}")
+    return rows
+
+
+def lead_swaps(joints: torch.Tensor, margin: float = 0.03) -> int:
+    """How often the feet swap which one is ahead (by more than ``margin`` m) along the pelvis's travel:
+    ``(T, 24, 3)`` world joints -> a count. A walk swaps about twice a second; a glide or a hold, hardly."""
+    from ..skeleton import JOINT_INDEX
+    ahead = joints[-1, 0, [0, 2]] - joints[0, 0, [0, 2]]
+    ahead = ahead / ahead.norm().clamp_min(1e-6)
+    lead = (joints[:, JOINT_INDEX["left_ankle"], [0, 2]] - joints[:, JOINT_INDEX["right_ankle"], [0, 2]]) @ ahead
+    side = torch.sign(lead[lead.abs() > margin])
+    return int((side[1:] != side[:-1]).sum())
+
+
+def root_motion_stats(joints: torch.Tensor, fps: float = FPS) -> dict:
+    """Where a motion's pelvis goes: ``(T, 24, 3)`` world joints -> ``max_drift_m`` (the farthest it gets
+    from its start along the floor), ``travel_m`` (start to end), ``lead_swaps`` and ``foot_skating_m_s``."""
+    xz = joints[:, 0, [0, 2]]
+    return {"max_drift_m": float((xz - xz[0]).norm(dim=-1).max()), "travel_m": float((xz[-1] - xz[0]).norm()),
+            "lead_swaps": lead_swaps(joints), "foot_skating_m_s": realism_stats([joints], fps)["foot_skating_m_s"]}
+
+
+def root_motion_report(model=None, generator=None, seconds: float = 15.0, root_path: bool = True) -> dict:
+    """Issue 10, section 2, on the held-out motion texts (``load_motion_prompts``): ``seconds``-long motions
+    (``text2motion.text_to_motion``), each judged on its pelvis and feet (``root_motion_stats``). A hold
+    passes when its pelvis stays within ``HOLD_RADIUS_M`` of its start; a locomotion text when it swaps its
+    lead foot at least ``WALK_MIN_SWAPS`` times and travels at least ``WALK_MIN_TRAVEL_M`` (both scaled to
+    15 s). Foot skating stands beside the mocap's own (every clip, ``realism_stats``). Counts come with
+    their 95 % Wilson intervals."""
+    from .. import data
+    from ..motion import load_motion_model
+    from ..motion_features import FPS as fps
+    from ..skeleton import forward_kinematics
+    from ..text2motion import text_to_motion
+    from .heldout import wilson
+    model = model or load_motion_model()
+    rows = load_motion_prompts()
+    T = int(round(seconds * fps)) + 1
+    motions = text_to_motion([r["text"] for r in rows], T=T, generator=generator, model=model, root_path=root_path)
+    scale = seconds / 15.0
+    out_rows = []
+    for r, m in zip(rows, motions):
+        st = root_motion_stats(m.joints(), fps)
+        ok = (st["max_drift_m"] <= HOLD_RADIUS_M if r["kind"] == "hold" else
+              st["lead_swaps"] >= WALK_MIN_SWAPS * scale and st["travel_m"] >= WALK_MIN_TRAVEL_M * scale)
+        out_rows.append({**r, **{k: round(v, 4) if isinstance(v, float) else v for k, v in st.items()}, "pass": bool(ok)})
+    summary = {}
+    for kind in ("hold", "locomotion"):
+        sel = [x for x in out_rows if x["kind"] == kind]
+        k, n = sum(x["pass"] for x in sel), len(sel)
+        lo, hi = wilson(k, n)
+        summary[kind] = {"passed": k, "n": n, "ci95": [round(lo, 3), round(hi, 3)],
+                         "foot_skating_m_s": round(sum(x["foot_skating_m_s"] for x in sel) / n, 4)}
+    mocap = [realism_stats([forward_kinematics(c.pose, c.trans)], c.fps)["foot_skating_m_s"]
+             for c in (data.resample(cl, fps) for cl in data.load_clips())]
+    mocap = [v for v in mocap if v == v]  # clips whose feet never rest on the floor have no skating
+    summary["mocap_foot_skating_m_s"] = {"min": round(min(mocap), 4), "max": round(max(mocap), 4),
+                                         "mean": round(sum(mocap) / len(mocap), 4)}
+    return {"seconds": seconds, "root_path": root_path, "rows": out_rows, "summary": summary,
+            "criteria": f"hold: pelvis within {HOLD_RADIUS_M} m of its start; locomotion: >= {WALK_MIN_SWAPS} "
+                        f"lead swaps and >= {WALK_MIN_TRAVEL_M} m per 15 s"}
+
+
 def count_cell(fraction: float, n: int) -> str:
     """A fraction of ``n`` texts (a TopK, a concept accuracy) -> ``"13/16 [0.57, 0.93]"``: the count and its
     95 % Wilson interval (``heldout.wilson``). Where ties made the count an expectation (``metrics.topk_r_precision``
