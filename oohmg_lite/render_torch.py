@@ -63,6 +63,8 @@ SAMPLES_4X = ((0.375, 0.875), (0.875, 0.625), (0.125, 0.375), (0.625, 0.125))
 _LIMB_SECTIONS = inspect.signature(body_module._limb).parameters["sections"].default
 _LIMB_CAP = inspect.signature(body_module._limb).parameters["cap"].default
 _PIECE_BITS = 6  # culling piece's index in the low bits of a fast z-buffer key (64 pieces at most)
+_COVER_ROWS = 16  # rows of the fast mode's table (TorchRenderer._table) that the coverage needs
+_FAST_BATCH = 256  # poses that the fast mode poses, frames and culls at once (then renders chunk by chunk)
 _FAST_REACH = 0.5  # px beyond a piece's disc that a pixel centre may lie and a sample (0.4 px off) be covered
 _FAST_MISS = 1 << 30                 # fast z-buffer: flag of a sample that its solid does not cover
 _FAST_EMPTY = torch.iinfo(torch.int32).max
@@ -494,11 +496,12 @@ class TorchRenderer:
 
     # -- the fast mode ---------------------------------------------------------------------------------
     def _table(self, geo):
-        """Per (pose, view, solid) rows ``(27, N K P)`` for the fast mode: the canonical ray origin (0-2),
-        the direction through pixel (0, 0)'s centre (3-5) and its steps per pixel in x and y (6-8, 9-11),
-        so that the ray through pixel ``(x, y)`` is ``d0 + x dX + y dY``; radius ``ra`` (fitted, 12), ``L``
-        (13), the radius' slope ``k`` (14) and ``k^2`` (15): all that the coverage needs; then ``rb`` and
-        ``sin`` (fitted, 16-17) and the camera -> canonical map ``B`` (18-26, row-major) for shading."""
+        """Per (pose, view, solid) rows ``(27, N K P)`` for the fast mode: the radius' slope ``k`` (0) and
+        ``k^2`` (1), the canonical ray origin (2-4), the direction through pixel (0, 0)'s centre (5-7) and
+        its steps per pixel in x and y (8-10, 11-13), so that the ray through pixel ``(x, y)`` is
+        ``d0 + x dX + y dY``, the radius ``ra`` (fitted, 14) and ``L`` (15): all that the coverage needs
+        (``_COVER_ROWS``); then ``rb`` and ``sin`` (fitted, 16-17) and the camera -> canonical map ``B``
+        (18-26, row-major), which the shading needs with 2-15."""
         sol, B, o, fit = self.solids, geo["B"], geo["o"], geo["fit"]
         step, tan = 2 * self._tan / self.image_size, self._tan
         c = torch.tensor([0.5 * step - tan, tan - 0.5 * step, -1.0]).to(B)
@@ -506,22 +509,24 @@ class TorchRenderer:
         ra, rb, L, sn = (v.to(B) for v in (sol.r0, sol.r1, sol.L, sol.sin))
         ra, rb, sn = ra * fit, rb * fit, sn * fit
         k = (rb - ra) / L.clamp(min=1e-9)
-        rows = torch.cat([o, d0, B[..., 0] * step, B[..., 1] * -step,
-                          torch.stack([ra, L.expand_as(ra), k, k * k, rb, sn], -1), B.flatten(-2)], -1)
+        rows = torch.cat([torch.stack([k, k * k], -1), o, d0, B[..., 0] * step, B[..., 1] * -step,
+                          torch.stack([ra, L.expand_as(ra), rb, sn], -1), B.flatten(-2)], -1)
         return rows.reshape(-1, 27).T.contiguous()
 
-    def _fast_pairs(self, geo, tab):
-        """Candidate (pose, view, solid, pixel) pairs of the fast mode, about once each: for each culling
-        piece, the pixels whose centre lies within reach (``_FAST_REACH`` px beyond its end discs' larger
-        radius) of the segment between its projected ends, and whose foot on that segment falls in the
+    def _fast_runs(self, geo, tab):
+        """The runs of candidate pixels of the fast mode, one per (pose, view, culling piece, image row):
+        the pixels whose centre lies within reach (``_FAST_REACH`` px beyond its end discs' larger radius)
+        of the segment between the piece's projected ends, and whose foot on that segment falls in the
         piece's share of the solid's axis (the first and last pieces keep the pixels beyond the ends).
         That region is convex, so it is one run of pixels on each row: found row by row in closed form,
-        never pixel by pixel. Returns ``rows`` (per row: ``tab``'s column of the row's solid, with the
-        direction through the row's pixel x = 0 in 3-5) and, per pair, its row in ``rows``, its pixel ``x``
-        (float), its piece (int32, within its pose and view) and ``pix`` (into ``(N, K, S, S)``)."""
-        S, sol, dev = self.image_size, self.solids, geo["box"].device
+        never pixel by pixel. Returns the runs in pose order, as ``cover`` (``tab``'s first
+        ``_COVER_ROWS`` rows of the run's solid, with the direction through the row's pixel x = 0 in 5-7),
+        the first pixel ``x0`` (float), the length ``W``, ``base`` (the first pixel's index into
+        ``(N, K, S, S)``), the piece ``q`` (int32, within its pose and view), ``nk`` (the pose and view)
+        and ``y`` (float); and ``starts``, the index of each pose's first run (and the number of runs)."""
+        S, sol, dev = self.image_size, self.solids, tab.device
         disc = geo["discs"]
-        Qn = disc.shape[2]
+        N, K, Qn = disc.shape[:3]
         ax, ay, ar, bx, by, br = disc.reshape(-1, 6).T
         R = torch.maximum(ar, br) + _FAST_REACH
         y0 = (torch.minimum(ay, by) - R - 0.5).ceil_().clamp_(0, S)
@@ -567,37 +572,46 @@ class TorchRenderer:
         W = (x1 - x0 + 1).clamp_(min=0).long()
         keep = (W > 0).nonzero().squeeze(1)                                        # rows with pixels
         piece, W = piece.index_select(0, keep), W.index_select(0, keep)
-        x0, yc = torch.stack([x0, yc]).index_select(1, keep)
+        x0, y = torch.stack([x0, yc]).index_select(1, keep).sub_(torch.tensor([[0.0], [0.5]], device=dev))
         nk = piece // Qn
         q = piece - nk * Qn
-        p = sol.piece_solid.to(dev).index_select(0, q)
-        yf = yc - 0.5
-        rows = tab.index_select(1, nk * sol.num + p)
-        rows[3:6] += yf * rows[9:12]                                                # d at (0, y)
-        start = W.cumsum(0) - W
-        row = torch.repeat_interleave(W)
-        local = torch.arange(len(row), device=dev)
-        x = (x0 - start.to(x0)).index_select(0, row).add_(local.to(x0))
-        pix = (nk * (S * S) + yf.long() * S + x0.long() - start).index_select(0, row).add_(local)
-        return rows, row, x, q.int().index_select(0, row), pix
+        cover = tab[:_COVER_ROWS].index_select(1, nk * sol.num + sol.piece_solid.to(dev).index_select(0, q))
+        cover[5:8] += y * cover[11:14]                                              # d at (0, y)
+        base = nk * (S * S) + (y * S + x0).long()
+        starts = torch.bincount(nk // K, minlength=N).cumsum(0).tolist()
+        return (cover, x0, W, base, q.int(), nk, y), [0] + starts
 
     def _fast(self, geo, out):
-        """Images of the fast mode, written into ``out (N, K, S, S, 3)`` uint8. Each (pixel, solid) pair is judged from its
-        pixel-centre ray: the signed distance from the ray's line to the solid, as the spheres along its
-        axis see it, ``min_z |line - (0, 0, z)| - r(z)`` over ``z`` in ``[0, L]``, in closed form (the
-        squared distance to the axis point is ``D^2 + A (z - z*)^2``, and the minimand is convex in z), and its gradient
-        across the pixel (exact to first order: the distance's derivative along the unit vector from the
-        solid's nearest axis point to the ray), give the distance at each of the R samples, so that a
-        sample is covered where that is <= 0; its depth is where the ray enters the sphere around that axis
-        point (exact for a limb seen side-on, and only used to order solids). The multisample z-buffer is a
-        ``scatter_reduce("amin")`` of one int32 key per sample: the depth in 2^-19 m above the pair's
-        culling piece, with bit 30 set where the sample is not covered, so that each pair's key is its own
-        (a pixel on the boundary of two pieces of a solid comes twice, and only one of them may win).
-        ``_fast_resolve`` then shades each pair that won a sample once, at the pixel centre."""
-        S, K, N = self.image_size, len(self.azimuths), len(out)
+        """Images of the fast mode, written into ``out (N, K, S, S, 3)`` uint8: ``_fast_runs`` for all the
+        poses, then ``_fast_cover`` for ``chunk`` poses at a time."""
         tab = self._table(geo)
-        rows, row, x, q, pix = self._fast_pairs(geo, tab)
-        ox, oy, oz, dx, dy, dz, Xx, Xy, Xz, Yx, Yy, Yz, ra, L, k, k2 = rows[:16].index_select(1, row)
+        runs, starts = self._fast_runs(geo, tab)
+        for a in range(0, len(out), self.chunk):
+            b = min(a + self.chunk, len(out))
+            self._fast_cover(tab, [v[..., starts[a]:starts[b]] for v in runs], a, out[a:b])
+
+    def _fast_cover(self, tab, runs, a, out):
+        """Images ``out (N, K, S, S, 3)`` of poses ``a`` to ``a + N`` from their ``runs`` (``_fast_runs``).
+        Each (pixel, solid) pair is judged from its pixel-centre ray: the signed distance from the ray's
+        line to the solid, as the spheres along its axis see it, ``min_z |line - (0, 0, z)| - r(z)`` over
+        ``z`` in ``[0, L]``, in closed form (the squared distance to the axis point is ``D^2 + A (z - z*)^2``,
+        and the minimand is convex in z), and its gradient across the pixel (exact to first order: the
+        distance's derivative along the unit vector from the solid's nearest axis point to the ray), give
+        the distance at each of the R samples, so that a sample is covered where that is <= 0; its depth
+        is where the ray enters the sphere around that axis point (exact for a limb seen side-on, and only
+        used to order solids). The multisample z-buffer is a ``scatter_reduce("amin")`` of one int32 key
+        per sample: the depth in 2^-19 m above the pair's culling piece, with bit 30 set where the sample
+        is not covered, so that each pair's key is its own (a pixel on the boundary of two pieces of a
+        solid comes twice, and only one of them may win). ``_fast_resolve`` then shades each pair that won
+        a sample once, at the pixel centre."""
+        S, K, N = self.image_size, len(self.azimuths), len(out)
+        cover, x0, W, base, q, _, _ = runs
+        start = W.cumsum(0) - W
+        row = torch.repeat_interleave(W)                                            # each pair's run
+        local = torch.arange(len(row), device=row.device)
+        x = (x0 - start.to(x0)).index_select(0, row).add_(local.to(x0))
+        pix = (base - (start + a * K * S * S)).index_select(0, row).add_(local)
+        k, k2, ox, oy, oz, dx, dy, dz, Xx, Xy, Xz, Yx, Yy, Yz, ra, L = cover.index_select(1, row)
         dx += x * Xx
         dy += x * Xy
         dz += x * Xz
@@ -623,6 +637,7 @@ class TorchRenderer:
         grad *= g
         depth = ts - (r * r - dist2).mul_(inv).clamp_(min=_TINY).sqrt_()
         gap = dist.sub_(r)
+        q = q.index_select(0, row)
         key = (depth.clamp_(0.0, 31.0).mul_(2.0 ** 19).int() << _PIECE_BITS) | q
         offs = (self._sample_offsets.to(gap) - 0.5)                           # (R, 2) from the centre
         Rn = len(offs)
@@ -632,21 +647,24 @@ class TorchRenderer:
         keys = torch.full((Rn, N * K * S * S), _FAST_EMPTY, dtype=torch.int32, device=gap.device)
         for i in range(Rn):
             keys[i].scatter_reduce_(0, pix, miss[i], "amin")
-        self._fast_resolve(keys, rows, row, x, q, pix, key, out)
+        self._fast_resolve(keys, tab, runs, row, x, q, pix, key, out)
 
-    def _fast_resolve(self, keys, rows, row, x, q, pix, key, out):
-        """The multisample resolve of the z-buffer ``keys (R, N K S S)`` of the pairs (``_fast``): each
-        sample's colour is its winning pair's shading at the pixel centre (OpenGL shades a triangle once per
-        pixel, at the centre, for all the samples it covers), the background's where no solid covers it; a
-        pixel is the mean of its samples. So each pair that won any sample is shaded once, and weighted by
-        how many it won; the pairs of a pixel are summed in the slot of one of them."""
+    def _fast_resolve(self, keys, tab, runs, row, x, q, pix, key, out):
+        """The multisample resolve of the z-buffer ``keys (R, N K S S)`` of the pairs (``_fast_cover``):
+        each sample's colour is its winning pair's shading at the pixel centre (OpenGL shades a triangle
+        once per pixel, at the centre, for all the samples it covers), the background's where no solid
+        covers it; a pixel is the mean of its samples. So each pair that won any sample is shaded once, and
+        weighted by how many it won; the pairs of a pixel are summed in the slot of one of them."""
         S, K, Rn = self.image_size, len(self.azimuths), keys.shape[0]
-        won = (keys.index_select(1, pix) == key).sum(0, dtype=torch.int32)       # samples each pair won
+        won = (keys[0].index_select(0, pix) == key).int()                       # samples each pair won
+        for i in range(1, Rn):
+            won += keys[i].index_select(0, pix) == key
         w = won.nonzero().squeeze(1)
-        pix, won, key = pix.index_select(0, w), won.index_select(0, w), key.index_select(0, w)
+        pix, won, key, x = pix.index_select(0, w), won.index_select(0, w), key.index_select(0, w), x.index_select(0, w)
         p = self.solids.piece_solid.to(pix.device).index_select(0, q.index_select(0, w))
-        colour = self._fast_colour(rows.index_select(1, row.index_select(0, w)), x.index_select(0, w), p,
-                                   pix // (S * S) % K, pix % (S * S), key)          # (3, W)
+        row = row.index_select(0, w)
+        nk, y = runs[5].index_select(0, row), runs[6].index_select(0, row)
+        colour = self._fast_colour(tab[2:].index_select(1, nk * self.solids.num + p), x, y, p, nk % K, key)
         ids = torch.arange(len(w), dtype=torch.int32, device=pix.device)
         slot = keys[0].index_copy_(0, pix, ids).index_select(0, pix).long()        # one winner per pixel
         bg = self.background.to(colour)[:, None]
@@ -657,15 +675,16 @@ class TorchRenderer:
         img.view(-1, 3).index_copy_(0, pix.index_select(0, first),
                                     acc.index_select(1, first).add_(bg * 255).round_().T.to(torch.uint8))
 
-    def _fast_colour(self, rows, x, p, k, pv, key):
-        """Shading at the centres of pixels ``x`` of rows ``rows`` (``_fast_pairs``) of solids ``p`` in
-        views ``k`` (pixel ``pv`` within the view) whose fast z-buffer key is ``key``: where the centre ray
-        enters the solid (exactly, ``_cone_entry``), or, where that ray misses it (a sample on the
-        silhouette did not), at the key's depth, just off its outline."""
+    def _fast_colour(self, rows, x, y, p, k, key):
+        """Shading at the centres of pixels ``(x, y)`` (float) of solids ``p`` in views ``k``, ``rows``
+        the solids' columns of ``_table`` from row 2 on, whose fast z-buffer key is ``key``: where the
+        centre ray enters the solid (exactly, ``_cone_entry``), or, where that ray misses it (a sample on
+        the silhouette did not), at the key's depth, just off its outline."""
         t_key = (key >> _PIECE_BITS).float() * 2.0 ** -19
-        (ox, oy, oz, dx, dy, dz, Xx, Xy, Xz, _, _, _, ra, L, _, _, rb, sn,
+        (ox, oy, oz, dx, dy, dz, Xx, Xy, Xz, Yx, Yy, Yz, ra, L, rb, sn,
          b00, b01, b02, b10, b11, b12, b20, b21, b22) = rows
-        d = [dx.addcmul_(x, Xx), dy.addcmul_(x, Xy), dz.addcmul_(x, Xz)]
+        d = [dx.addcmul_(x, Xx).addcmul_(y, Yx), dy.addcmul_(x, Xy).addcmul_(y, Yy),
+             dz.addcmul_(x, Xz).addcmul_(y, Yz)]
         o = [ox, oy, oz]
         dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
         t = torch.minimum(_cone_entry_fast(o, d, dd, ra, rb, L, sn), t_key)   # t_key: a miss (or deeper)
@@ -680,7 +699,7 @@ class TorchRenderer:
         cy = b01 * nx + b11 * ny + b21 * nz
         cz = b02 * nx + b12 * ny + b22 * nz
         s = (cx * cx + cy * cy + cz * cz).clamp_(min=1e-24).rsqrt_()
-        vx, vy, vz = self._view_cam.to(ox).index_select(1, pv)
+        vx, vy, vz = self._view_cam.to(ox).index_select(1, (y * self.image_size + x).long())
         lx, ly, lz = self._light_cam.T.to(ox).index_select(1, k)
         return _shade_parts(cx * s, cy * s, cz * s, vx, vy, vz, lx, ly, lz,
                             self._rgb.T.to(ox).index_select(1, p))
@@ -776,13 +795,14 @@ class TorchRenderer:
         with torch.set_grad_enabled(differentiable and torch.is_grad_enabled()):
             S, K = self.image_size, len(self.azimuths)
             img = [] if differentiable else torch.empty(len(P), K, S, S, 3, dtype=torch.uint8, device=P.device)
-            for a in range(0, len(P), self.chunk):
-                p, t = P[a:a + self.chunk], None if T is None else T[a:a + self.chunk]
+            step = self.chunk if differentiable else max(self.chunk, _FAST_BATCH)
+            for a in range(0, len(P), step):
+                p, t = P[a:a + step], None if T is None else T[a:a + step]
                 geo = self._setup(p, t)
                 if differentiable:
                     img.append(self._soft(geo, len(p)))
                 else:
-                    self._fast(geo, img[a:a + self.chunk])
+                    self._fast(geo, img[a:a + step])
             if differentiable:
                 img = torch.cat(img)
         return img[0] if single else img
