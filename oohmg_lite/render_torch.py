@@ -63,7 +63,8 @@ SAMPLES_4X = ((0.375, 0.875), (0.875, 0.625), (0.125, 0.375), (0.625, 0.125))
 _LIMB_SECTIONS = inspect.signature(body_module._limb).parameters["sections"].default
 _LIMB_CAP = inspect.signature(body_module._limb).parameters["cap"].default
 _PIECE_BITS = 6  # culling piece's index in the low bits of a fast z-buffer key (64 pieces at most)
-_COVER_ROWS = 16  # rows of the fast mode's table (TorchRenderer._table) that the coverage needs
+_COVER_ROWS, _SHADE_ROW = 15, 10  # the rows of the fast mode's table (TorchRenderer._table) that its
+#                                   coverage needs (the first ones) and its shading (from _SHADE_ROW on)
 _FAST_BATCH = 256  # poses that the fast mode poses, frames and culls at once (then renders chunk by chunk)
 _FAST_REACH = 0.5  # px beyond a piece's disc that a pixel centre may lie and a sample (0.4 px off) be covered
 _FAST_MISS = 1 << 30                 # fast z-buffer: flag of a sample that its solid does not cover
@@ -158,10 +159,14 @@ class Solids:
                 a = dict(zip(("centre", "radii"), args), **kw)
                 M[p] = np.diag(np.asarray(a["radii"], float))
                 off[p], r0[p], r1[p] = np.asarray(a["centre"], float) - J[j], 1.0, 1.0
+                # The unit sphere's rings at the profile's nodes: interpolated, their normal angle is the
+                # point's own elevation (both are linear in tau on each cap), so the fast mode's mesh
+                # normal of an ellipsoid is its exact normal.
+                profile[p, 1] = np.r_[np.linspace(-np.pi / 2, 0, _LIMB_CAP + 1), np.linspace(0, np.pi / 2, _LIMB_CAP + 1)]
         self.joint = torch.tensor([r[0] for r in rows])
         self.profile = torch.from_numpy(profile).float()
         self.sections = torch.from_numpy(sections).float()  # of each limb's cross-section (0: ellipsoid)
-        self.smooth = torch.from_numpy(L == 0)  # ellipsoids: analytic normals
+        self.smooth = torch.from_numpy(L == 0)  # ellipsoids: analytic normals (the fast mode: by their profile)
         self.M = torch.from_numpy(M).float()
         self.M_inv = torch.from_numpy(np.linalg.inv(M)).float()
         self.offset = torch.from_numpy(off).float()
@@ -280,42 +285,48 @@ def _cone_entry_fast(o, d, dd, ra, rb, L, s):
 
 
 def _profile_tau_fast(rho, z, L):
-    """``_profile_tau`` without ``torch.where``: each of the three parts of the profile is clamped to its
-    range, and they add up (the middle one runs from ``half`` to ``1 - half``)."""
+    """``_profile_tau`` without ``torch.where``: one angle serves both caps (the height below ``z = 0``,
+    or above ``z = L``, is 0 elsewhere) and the straight part's share is clamped to its range."""
     half = 0.5 / (1 + 1 / (2 * _LIMB_CAP))
     seg = half / _LIMB_CAP
-    below = (torch.atan2(z.clamp(max=0.0), rho) + math.pi / 2) * (half / (math.pi / 2))
-    above = (math.pi / 2 - torch.atan2((z - L).clamp_(min=0.0), rho)) * (-half / (math.pi / 2))
+    cap = z.clamp(max=0.0).add_((z - L).clamp_(min=0.0))
     middle = (z.clamp(min=0.0) / L.clamp(min=1e-9)).clamp_(max=1.0).mul_(seg)
-    return below.add_(above).add_(middle).add_(half)
+    return torch.atan2(cap, rho).mul_(half / (math.pi / 2)).add_(middle).add_(half)
 
 
-def _shade_parts(nx, ny, nz, vx, vy, vz, lx, ly, lz, rgb):
-    """``TorchRenderer._shade`` on components (unit normal n, direction to the camera v, to the light l,
-    each 3 tensors (M,); colours ``rgb (3, M)``) -> ``(3, M)``, for the fast mode: the same arithmetic in
-    fewer passes."""
-    hx, hy, hz = lx + vx, ly + vy, lz + vz
-    hs = (hx * hx + hy * hy + hz * hz).clamp_(min=1e-24).rsqrt_()
-    nl = (nx * lx + ny * ly + nz * lz).clamp_(0.001, 1.0)
-    nv = (nx * vx + ny * vy + nz * vz).abs_().clamp_(0.001, 1.0)
-    nh = ((nx * hx + ny * hy + nz * hz) * hs).clamp_(0.0, 1.0)
-    a = 1.0 - ((vx * hx + vy * hy + vz * hz) * hs).clamp_(0.0, 1.0)
-    a2 = a * a
+def _fresnel(vh):
+    """pyrender's Schlick Fresnel term of its dielectric material, from ``v.h`` (clamped to [0, 1])."""
     f0 = 0.04
-    F = a2.mul_(a2).mul_(a).mul_(1 - f0).add_(f0)
+    return f0 + (1 - f0) * (1 - vh.clamp(0.0, 1.0)) ** 5
+
+
+def _shade_parts(nx, ny, nz, view, rgb):
+    """``TorchRenderer._shade`` for the fast mode, the same arithmetic in fewer passes: the normal n (3
+    tensors (M,), of any length), ``view (8, M)``: the unit directions to the camera v and to the light l,
+    ``1 / |l + v|`` and the Fresnel term (``TorchRenderer._view_light``), colours ``rgb (3, M)`` ->
+    ``(3, M)``."""
+    vx, vy, vz, lx, ly, lz, hs, F = view
+    s = (nx * nx).addcmul_(ny, ny).addcmul_(nz, nz).clamp_(min=1e-24).rsqrt_()
+    nl = (nx * lx).addcmul_(ny, ly).addcmul_(nz, lz).mul_(s)
+    nv = (nx * vx).addcmul_(ny, vy).addcmul_(nz, vz).mul_(s)
+    nh = (nl + nv).mul_(hs).clamp_(0.0, 1.0)                   # n.h with h = (l + v) / |l + v|
+    nl.clamp_(0.001, 1.0)
+    nv.abs_().clamp_(0.001, 1.0)
     kk = (ROUGHNESS + 1) ** 2 / 8
-    G = nv / (nv * (1 - kk) + kk) * nl / (nl * (1 - kk) + kk)
+    G = (nv * nl).div_(nv.mul(1 - kk).add_(kk).mul_(nl.mul(1 - kk).add_(kk)))
     a2r = ROUGHNESS ** 4
-    q = (nh * nh).mul_(a2r - 1).add_(1)
+    q = nh.mul_(nh).mul_(a2r - 1).add_(1)
     D = q.mul_(q).mul_(math.pi).reciprocal_().mul_(a2r)
-    spec = F * G * D / (4 * nl * nv + 0.001)
-    light = ((1 - F) * (0.96 / math.pi)).add_(spec).mul_(nl).mul_(LIGHT_INTENSITY).add_(AMBIENT)
-    return (rgb * light).clamp_(min=1e-8).pow_(1 / 2.2).clamp_(max=1.0)
+    spec = G.mul_(D).mul_(F).div_((nl * nv).mul_(4).add_(0.001))
+    light = (1 - F).mul_(0.96 / math.pi).add_(spec).mul_(nl).mul_(LIGHT_INTENSITY).add_(AMBIENT)
+    # Gamma 2.2 as exp(log(x) / 2.2): several times faster than pow on CPU.
+    return (rgb * light).clamp_(min=1e-8).log_().mul_(1 / 2.2).exp_().clamp_(max=1.0)
 
 
 def _mesh_normal_parts(u, L, phis, p):
     """``_mesh_normal`` for the fast mode: components ``u`` (3 tensors (M,)), the profiles' normal angles
-    ``phis (P, R)``, gathered flat; returns the 3 components."""
+    ``phis (P, R)``, gathered flat; returns the 3 components (an ellipsoid's profile gives the unit
+    sphere's own normal, see ``Solids``)."""
     ux, uy, uz = u
     rho = (ux * ux + uy * uy + 1e-20).sqrt_()
     n = phis.shape[-1]
@@ -381,12 +392,18 @@ class TorchRenderer:
         self._R = torch.from_numpy(np.stack([look_at_rotation(d) for d in dirs])).float()      # (K, 3, 3)
         self._light = torch.from_numpy(np.stack([camera_direction(a, self.elevation_deg + LIGHT_RAISE_DEG)
                                                  for a in self.azimuths])).float()             # (K, 3)
-        self._light_cam = torch.einsum("kj,kji->ki", self._light, self._R)  # the same, in each camera's frame
+        # For the fast mode's shading, per view and pixel (K S S): the unit direction to the camera v and to
+        # the light l (camera frame), 1 / |l + v| and the Fresnel term, which depend on them alone.
+        light_cam = torch.einsum("kj,kji->ki", self._light, self._R)                        # (K, 3)
         step = 2 * self._tan / self.image_size
         c = (torch.arange(self.image_size, dtype=torch.float32) + 0.5) * step - self._tan
-        self._view_cam = torch.nn.functional.normalize(torch.stack(  # unit direction to the camera, per pixel
+        view = torch.nn.functional.normalize(torch.stack(
             [-c.expand(self.image_size, -1), c[:, None].expand(-1, self.image_size),
-             torch.ones(self.image_size, self.image_size)], -1).reshape(-1, 3), dim=-1).T.contiguous()  # (3, S S)
+             torch.ones(self.image_size, self.image_size)], -1).reshape(-1, 3), dim=-1)        # (S S, 3)
+        v, l = view.expand(len(light_cam), -1, -1), light_cam[:, None].expand_as(view.expand(len(light_cam), -1, -1))
+        hs = (l + v).norm(dim=-1).reciprocal()
+        self._view_light = torch.cat([v, l, hs[..., None], _fresnel((v * l).sum(-1) * hs + hs)[..., None]],
+                                     -1).reshape(-1, 8).T.contiguous()                        # (8, K S S)
         with torch.no_grad():
             rest = self.body.forward(torch.zeros(24, 3)).vertices
         self._rest_centre = (rest.min(0).values + rest.max(0).values) / 2.0
@@ -396,7 +413,6 @@ class TorchRenderer:
                                for j in range(24) if (self._vertex_joint == j).any()]      # (3, V_j) each
         self.solids = Solids()
         self._profile_flat = self.solids.profile[:, 1].contiguous()                  # (P, rings)
-        self._smooth_f = self.solids.smooth.float()
         rgb = self.solids.rgb.clone()
         if tint_left:
             rgb[self.solids.left] = torch.tensor(LEFT_TINT_RGB, dtype=torch.float32) / 255.0
@@ -496,12 +512,12 @@ class TorchRenderer:
 
     # -- the fast mode ---------------------------------------------------------------------------------
     def _table(self, geo):
-        """Per (pose, view, solid) rows ``(27, N K P)`` for the fast mode: the radius' slope ``k`` (0) and
-        ``k^2`` (1), the canonical ray origin (2-4), the direction through pixel (0, 0)'s centre (5-7) and
-        its steps per pixel in x and y (8-10, 11-13), so that the ray through pixel ``(x, y)`` is
-        ``d0 + x dX + y dY``, the radius ``ra`` (fitted, 14) and ``L`` (15): all that the coverage needs
-        (``_COVER_ROWS``); then ``rb`` and ``sin`` (fitted, 16-17) and the camera -> canonical map ``B``
-        (18-26, row-major), which the shading needs with 2-15."""
+        """Per (pose, view, solid) rows ``(26, N K P)`` for the fast mode: the radius' slope ``k`` (0), the
+        canonical direction through pixel (0, 0)'s centre (1-3) and its steps per pixel in x and y (4-6,
+        7-9), so that the ray through pixel ``(x, y)`` is ``d0 + x dX + y dY``, the canonical ray origin
+        (10-12), the radius ``ra`` (fitted, 13) and ``L`` (14): all that the coverage needs (its first
+        ``_COVER_ROWS``); then ``rb`` and ``sin`` (fitted, 15-16) and the camera -> canonical map ``B``
+        (17-25, row-major), which the shading needs with 10-14 (``_SHADE_ROW`` on)."""
         sol, B, o, fit = self.solids, geo["B"], geo["o"], geo["fit"]
         step, tan = 2 * self._tan / self.image_size, self._tan
         c = torch.tensor([0.5 * step - tan, tan - 0.5 * step, -1.0]).to(B)
@@ -509,9 +525,9 @@ class TorchRenderer:
         ra, rb, L, sn = (v.to(B) for v in (sol.r0, sol.r1, sol.L, sol.sin))
         ra, rb, sn = ra * fit, rb * fit, sn * fit
         k = (rb - ra) / L.clamp(min=1e-9)
-        rows = torch.cat([torch.stack([k, k * k], -1), o, d0, B[..., 0] * step, B[..., 1] * -step,
+        rows = torch.cat([k[..., None], d0, B[..., 0] * step, B[..., 1] * -step, o,
                           torch.stack([ra, L.expand_as(ra), rb, sn], -1), B.flatten(-2)], -1)
-        return rows.reshape(-1, 27).T.contiguous()
+        return rows.reshape(-1, 26).T.contiguous()
 
     def _fast_runs(self, geo, tab):
         """The runs of candidate pixels of the fast mode, one per (pose, view, culling piece, image row):
@@ -520,7 +536,7 @@ class TorchRenderer:
         piece's share of the solid's axis (the first and last pieces keep the pixels beyond the ends).
         That region is convex, so it is one run of pixels on each row: found row by row in closed form,
         never pixel by pixel. Returns the runs in pose order, as ``cover`` (``tab``'s first
-        ``_COVER_ROWS`` rows of the run's solid, with the direction through the row's pixel x = 0 in 5-7),
+        ``_COVER_ROWS`` rows of the run's solid, with the direction through the row's pixel x = 0 in 1-3),
         the first pixel ``x0`` (float), the length ``W``, ``base`` (the first pixel's index into
         ``(N, K, S, S)``), the piece ``q`` (int32, within its pose and view), ``nk`` (the pose and view)
         and ``y`` (float); and ``starts``, the index of each pose's first run (and the number of runs)."""
@@ -576,7 +592,7 @@ class TorchRenderer:
         nk = piece // Qn
         q = piece - nk * Qn
         cover = tab[:_COVER_ROWS].index_select(1, nk * sol.num + sol.piece_solid.to(dev).index_select(0, q))
-        cover[5:8] += y * cover[11:14]                                              # d at (0, y)
+        cover[1:4] += y * cover[7:10]                                               # d at (0, y)
         base = nk * (S * S) + (y * S + x0).long()
         starts = torch.bincount(nk // K, minlength=N).cumsum(0).tolist()
         return (cover, x0, W, base, q.int(), nk, y), [0] + starts
@@ -611,7 +627,8 @@ class TorchRenderer:
         local = torch.arange(len(row), device=row.device)
         x = (x0 - start.to(x0)).index_select(0, row).add_(local.to(x0))
         pix = (base - (start + a * K * S * S)).index_select(0, row).add_(local)
-        k, k2, ox, oy, oz, dx, dy, dz, Xx, Xy, Xz, Yx, Yy, Yz, ra, L = cover.index_select(1, row)
+        k, dx, dy, dz, Xx, Xy, Xz, Yx, Yy, Yz, ox, oy, oz, ra, L = cover.index_select(1, row)
+        k2 = k * k
         dx += x * Xx
         dy += x * Xy
         dz += x * Xz
@@ -664,7 +681,8 @@ class TorchRenderer:
         p = self.solids.piece_solid.to(pix.device).index_select(0, q.index_select(0, w))
         row = row.index_select(0, w)
         nk, y = runs[5].index_select(0, row), runs[6].index_select(0, row)
-        colour = self._fast_colour(tab[2:].index_select(1, nk * self.solids.num + p), x, y, p, nk % K, key)
+        colour = self._fast_colour(tab[_SHADE_ROW:].index_select(1, nk * self.solids.num + p), x, y, p,
+                                   pix % (K * S * S), key)
         ids = torch.arange(len(w), dtype=torch.int32, device=pix.device)
         slot = keys[0].index_copy_(0, pix, ids).index_select(0, pix).long()        # one winner per pixel
         bg = self.background.to(colour)[:, None]
@@ -675,34 +693,28 @@ class TorchRenderer:
         img.view(-1, 3).index_copy_(0, pix.index_select(0, first),
                                     acc.index_select(1, first).add_(bg * 255).round_().T.to(torch.uint8))
 
-    def _fast_colour(self, rows, x, y, p, k, key):
-        """Shading at the centres of pixels ``(x, y)`` (float) of solids ``p`` in views ``k``, ``rows``
-        the solids' columns of ``_table`` from row 2 on, whose fast z-buffer key is ``key``: where the
-        centre ray enters the solid (exactly, ``_cone_entry``), or, where that ray misses it (a sample on
-        the silhouette did not), at the key's depth, just off its outline."""
+    def _fast_colour(self, rows, x, y, p, kv, key):
+        """Shading at the centres of pixels ``(x, y)`` (float) of solids ``p``, ``kv`` the view and pixel
+        (into ``(K, S, S)``) and ``rows`` the solids' columns of ``_table`` from ``_SHADE_ROW`` on, whose
+        fast z-buffer key is ``key``: where the centre ray enters the solid (exactly, ``_cone_entry``), or,
+        where that ray misses it (a sample on the silhouette did not), at the key's depth, just off its
+        outline."""
         t_key = (key >> _PIECE_BITS).float() * 2.0 ** -19
-        (ox, oy, oz, dx, dy, dz, Xx, Xy, Xz, Yx, Yy, Yz, ra, L, rb, sn,
-         b00, b01, b02, b10, b11, b12, b20, b21, b22) = rows
-        d = [dx.addcmul_(x, Xx).addcmul_(y, Yx), dy.addcmul_(x, Xy).addcmul_(y, Yy),
-             dz.addcmul_(x, Xz).addcmul_(y, Yz)]
+        ox, oy, oz, ra, L, rb, sn, b00, b01, b02, b10, b11, b12, b20, b21, b22 = rows
+        step, tan = 2 * self._tan / self.image_size, self._tan
+        cx, cy = x.mul(step).add_(0.5 * step - tan), y.mul(-step).add_(tan - 0.5 * step)  # camera ray (cx, cy, -1)
+        d = [(b00 * cx).addcmul_(b01, cy).sub_(b02), (b10 * cx).addcmul_(b11, cy).sub_(b12),
+             (b20 * cx).addcmul_(b21, cy).sub_(b22)]
         o = [ox, oy, oz]
         dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
         t = torch.minimum(_cone_entry_fast(o, d, dd, ra, rb, L, sn), t_key)   # t_key: a miss (or deeper)
         u = [oc.addcmul_(t, dc) for oc, dc in zip(o, d)]                          # canonical, on the surface
-        # The normal: an ellipsoid's is u itself (its canonical form is the unit sphere), a limb's is the
-        # mesh's interpolated vertex normal (left unnormalised: only its direction matters below).
-        mx, my, mz = _mesh_normal_parts(u, L, self._profile_flat.to(ox), p)
-        smooth = self._smooth_f.to(ox).index_select(0, p)
-        nx, ny, nz = (m + smooth * (uc - m) for m, uc in zip((mx, my, mz), u))
-        # Camera-space normal: normals map from canonical to camera by B^T (B: camera -> canonical).
-        cx = b00 * nx + b10 * ny + b20 * nz
-        cy = b01 * nx + b11 * ny + b21 * nz
-        cz = b02 * nx + b12 * ny + b22 * nz
-        s = (cx * cx + cy * cy + cz * cz).clamp_(min=1e-24).rsqrt_()
-        vx, vy, vz = self._view_cam.to(ox).index_select(1, (y * self.image_size + x).long())
-        lx, ly, lz = self._light_cam.T.to(ox).index_select(1, k)
-        return _shade_parts(cx * s, cy * s, cz * s, vx, vy, vz, lx, ly, lz,
-                            self._rgb.T.to(ox).index_select(1, p))
+        # The normal: the mesh's interpolated vertex normal (an ellipsoid's exact one), canonical.
+        nx, ny, nz = _mesh_normal_parts(u, L, self._profile_flat.to(ox), p)
+        # In the camera's frame (left unnormalised): normals map from canonical to camera by B^T.
+        n = [(b00 * nx).addcmul_(b10, ny).addcmul_(b20, nz), (b01 * nx).addcmul_(b11, ny).addcmul_(b21, nz),
+             (b02 * nx).addcmul_(b12, ny).addcmul_(b22, nz)]
+        return _shade_parts(*n, self._view_light.to(ox).index_select(1, kv), self._rgb.T.to(ox).index_select(1, p))
 
     def _surface_colour(self, geo, u, n_, k_, p, dcam):
         """Colour of canonical points ``u (M, 3)`` on (or next to) solids ``p`` seen along camera rays
@@ -726,9 +738,7 @@ class TorchRenderer:
         nl = (n * l).sum(-1).clamp(0.001, 1.0)
         nv = (n * v).sum(-1).abs().clamp(0.001, 1.0)
         nh = (n * hvec).sum(-1).clamp(0.0, 1.0)
-        vh = (v * hvec).sum(-1).clamp(0.0, 1.0)
-        f0 = 0.04
-        F = f0 + (1 - f0) * (1 - vh) ** 5
+        F = _fresnel((v * hvec).sum(-1))
         kk = (ROUGHNESS + 1) ** 2 / 8
         G = nv / (nv * (1 - kk) + kk) * nl / (nl * (1 - kk) + kk)
         a2 = ROUGHNESS ** 4
