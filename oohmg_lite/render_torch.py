@@ -62,7 +62,7 @@ from .render import (AMBIENT, AZIMUTHS, BACKGROUND, CAMERA_DISTANCE, ELEVATION_D
 SAMPLES_4X = ((0.375, 0.875), (0.875, 0.625), (0.125, 0.375), (0.625, 0.125))
 _LIMB_SECTIONS = inspect.signature(body_module._limb).parameters["sections"].default
 _LIMB_CAP = inspect.signature(body_module._limb).parameters["cap"].default
-_PIECE_BITS = 6  # culling piece's index in the low bits of a fast z-buffer key (64 pieces at most)
+_SOLID_BITS = 5  # solid index in the low bits of a fast z-buffer key (32 solids at most)
 _COVER_ROWS, _SHADE_ROW = 15, 10  # the rows of the fast mode's table (TorchRenderer._table) that its
 #                                   coverage needs (the first ones) and its shading (from _SHADE_ROW on)
 _FAST_BATCH = 256  # poses that the fast mode poses, frames and culls at once (then renders chunk by chunk)
@@ -141,6 +141,8 @@ class Solids:
         J = skeleton.rest_joints().double().numpy()
         rows = _record_solids(J)
         P = len(rows)
+        if P > 2 ** _SOLID_BITS:
+            raise OohmgError(f"the torch renderer handles at most {2 ** _SOLID_BITS} solids, got {P}")
         M, off, r0, r1, L = np.zeros((P, 3, 3)), np.zeros((P, 3)), np.zeros(P), np.zeros(P), np.zeros(P)
         sections = np.zeros(P)
         profile = np.zeros((P, 2, 2 * _LIMB_CAP + 2))  # (tau, normal angle) at each ring, see _mesh_normal
@@ -180,19 +182,16 @@ class Solids:
         self.scale = torch.from_numpy(stretch).float()  # metres per canonical unit, for soft edges
         self.shrink = torch.from_numpy(np.linalg.svd(M, compute_uv=False).min(1)).float()  # the least stretch
         self.num = P
-        # For culling only, long solids are cut into pieces about as long as they are thick, each bounded
-        # by the spheres at its two ends: diagonal limbs then cover far fewer pixels than their one box.
+        # The fast mode culls each solid by the hull of its two end spheres (bounding its end ellipsoids).
+        self.end_axis = torch.from_numpy(np.stack([np.zeros((P, 3)), np.c_[np.zeros((P, 2)), L]], 1)).float()
+        self.end_bound = torch.from_numpy(np.stack([r0, r1], 1) * stretch[:, None]).float()  # (P, 2) metres
+        # For the differentiable mode's boxes, long solids are cut into pieces about as long as they are
+        # thick, each bounded by the spheres at its two ends: diagonal limbs then cover far fewer pixels.
         cuts = np.clip(np.ceil(L / (2 * np.maximum(r0, r1))), 1, 4).astype(int)
-        if cuts.sum() > 2 ** _PIECE_BITS:
-            raise OohmgError(f"the torch renderer handles at most {2 ** _PIECE_BITS} solid pieces, got {cuts.sum()}")
         self.piece_solid = torch.from_numpy(np.repeat(np.arange(P), cuts))
         a = np.concatenate([np.arange(c) / c for c in cuts])
         b = np.concatenate([np.arange(1, c + 1) / c for c in cuts])
         self.piece_span = torch.from_numpy(np.stack([a, b], 1)).float()                # (Q, 2) of L
-        # Each piece's share of its solid's projected axis, for the fast mode's culling (in units of the
-        # piece's own length; the end pieces take all beyond the solid's ends).
-        self.piece_share = torch.from_numpy(np.stack([np.where(a == 0, -1e6, -1e-4),
-                                                      np.where(b == 1, 1e6, 1 + 1e-4)], 1)).float()
         q = self.piece_solid.numpy()
         rmax = np.maximum(r0[q] + (r1[q] - r0[q]) * a, r0[q] + (r1[q] - r0[q]) * b)
         self.piece_bound = torch.from_numpy(rmax * stretch[q]).float()
@@ -426,7 +425,8 @@ class TorchRenderer:
     def _setup(self, P, T):
         """Posed solids and cameras for a chunk of poses: canonical ray origins ``o (N, K, P, 3)``, the
         camera-to-canonical maps ``B (N, K, P, 3, 3)``, world-to-canonical ``Q (N, P, 3, 3)`` and, for
-        culling, the pieces' projected boxes ``box (N, K, Q, 4)`` (x0, y0, x1, y1 in pixels)."""
+        culling, the pieces' projected boxes ``box (N, K, Q, 4)`` (x0, y0, x1, y1 in pixels) and the
+        solids' projected end spheres ``discs (N, K, P, 2, 3)`` (x, y and a bounding radius in pixels)."""
         sol, dev = self.solids, P.device
 
         def f(x):
@@ -459,20 +459,26 @@ class TorchRenderer:
         period = 2 * math.pi / n_sides.clamp(min=1)
         m = torch.remainder(look, period)
         fit = torch.where(n_sides > 0, torch.cos(torch.minimum(m, period - m)), 1.0)
-        # Projected bounding box of each culling piece (see Solids): its two end spheres, through the pinhole.
+        # For culling, spheres through the pinhole: each piece's (see Solids) two end spheres, bounded by
+        # its box, and each solid's.
         with torch.no_grad():
+            GM = Gp @ f(sol.M)
+            fpx = self.image_size / (2 * tan)
+
+            def discs_of(centres, rad):  # (N, X, 2, 3) world centres, (X, 2) radii -> (N, K, X, 2, 3)
+                ce = torch.einsum("nkxei,kij->nkxej", centres[:, None] - eye[:, :, None, None], R)
+                depth = (-ce[..., 2]).clamp(min=1e-3)
+                return torch.stack([fpx * ce[..., 0] / depth + self.image_size / 2,
+                                    self.image_size / 2 - fpx * ce[..., 1] / depth,
+                                    fpx * rad / (depth - rad).clamp(min=1e-3)], -1)
+
             q = sol.piece_solid.to(dev)
             axis = torch.nn.functional.pad((f(sol.L)[q, None] * f(sol.piece_span))[..., None], (2, 0))
-            ends = origin[:, q, None] + torch.einsum("nqij,qej->nqei", (Gp @ f(sol.M))[:, q], axis)
-            ce = torch.einsum("nkqei,kij->nkqej", ends[:, None] - eye[:, :, None, None], R)  # (N, K, Q, 2, 3)
-            depth = (-ce[..., 2]).clamp(min=1e-3)
-            rad = f(sol.piece_bound)[:, None]
-            fpx = self.image_size / (2 * tan)
-            px = fpx * ce[..., 0] / depth + self.image_size / 2
-            py = self.image_size / 2 - fpx * ce[..., 1] / depth
-            pr = fpx * rad / (depth - rad).clamp(min=1e-3)
+            px, py, pr = discs_of(origin[:, q, None] + torch.einsum("nqij,qej->nqei", GM[:, q], axis),
+                                  f(sol.piece_bound)[:, None].expand(-1, 2)).unbind(-1)
             box = torch.stack([(px - pr).amin(-1), (py - pr).amin(-1), (px + pr).amax(-1), (py + pr).amax(-1)], -1)
-            discs = torch.stack([px, py, pr], -1)                                          # (N, K, Q, 2, 3)
+            discs = discs_of(origin[:, :, None] + torch.einsum("npij,pej->npei", GM, f(sol.end_axis)),
+                             f(sol.end_bound))
         return dict(o=o, B=B, Q=Q, box=box, discs=discs, fit=fit)
 
     def _pairs(self, geo, margin: float = 0.25):
@@ -530,31 +536,31 @@ class TorchRenderer:
         return rows.reshape(-1, 26).T.contiguous()
 
     def _fast_runs(self, geo, tab):
-        """The runs of candidate pixels of the fast mode, one per (pose, view, culling piece, image row):
-        the pixels whose centre lies within reach (``_FAST_REACH`` px beyond its end discs' larger radius)
-        of the segment between the piece's projected ends, and whose foot on that segment falls in the
-        piece's share of the solid's axis (the first and last pieces keep the pixels beyond the ends).
-        That region is convex, so it is one run of pixels on each row: found row by row in closed form,
-        never pixel by pixel. Returns the runs in pose order, as ``cover`` (``tab``'s first
-        ``_COVER_ROWS`` rows of the run's solid, with the direction through the row's pixel x = 0 in 1-3),
-        the first pixel ``x0`` (float), the length ``W``, ``base`` (the first pixel's index into
-        ``(N, K, S, S)``), the piece ``q`` (int32, within its pose and view), ``nk`` (the pose and view)
-        and ``y`` (float); and ``starts``, the index of each pose's first run (and the number of runs)."""
+        """The runs of candidate pixels of the fast mode, one per (pose, view, solid, image row): the
+        pixels whose centre lies within reach (``_FAST_REACH`` px) of the hull of the solid's projected end
+        spheres' discs (which bounds the solid's projection). That region is convex, so it is one run of
+        pixels on each row: found row by row in closed form, never pixel by pixel. Returns the runs in pose
+        order, as ``cover`` (``tab``'s first ``_COVER_ROWS`` rows of the run's solid, with the direction
+        through the row's pixel x = 0 in 1-3), the first pixel ``x0`` (float), the length ``W``, ``base``
+        (the first pixel's index into ``(N, K, S, S)``), the solid ``p`` (int32), ``nk`` (the pose and
+        view) and ``y`` (float); and ``starts``, the index of each pose's first run (and the number of
+        runs)."""
         S, sol, dev = self.image_size, self.solids, tab.device
         disc = geo["discs"]
-        N, K, Qn = disc.shape[:3]
-        ax, ay, ar, bx, by, br = disc.reshape(-1, 6).T
-        R = torch.maximum(ar, br) + _FAST_REACH
-        y0 = (torch.minimum(ay, by) - R - 0.5).ceil_().clamp_(0, S)
-        y1 = (torch.maximum(ay, by) + R - 0.5).floor_().clamp_(-1, S - 1)
+        N, K, Pn = disc.shape[:3]
+        ax, ay, ra, bx, by, rb = disc.reshape(-1, 6).T
+        ra, rb = ra + _FAST_REACH, rb + _FAST_REACH
+        y0 = torch.minimum(ay - ra, by - rb).sub_(0.5).ceil_().clamp_(0, S)
+        y1 = torch.maximum(ay + ra, by + rb).sub_(0.5).floor_().clamp_(-1, S - 1)
         H = (y1 - y0 + 1).clamp_(min=0).long()
-        piece = torch.repeat_interleave(H)                                          # one entry per row
-        yc = (y0 - (H.cumsum(0) - H).to(y0) + 0.5).index_select(0, piece)
-        yc += torch.arange(len(piece), device=dev).to(yc)
-        ax, ay, bx, by, R = torch.stack([ax, ay, bx, by, R]).index_select(1, piece)
+        inst = torch.repeat_interleave(H)                                           # one entry per row
+        yc = (y0 - (H.cumsum(0) - H).to(y0) + 0.5).index_select(0, inst)
+        yc += torch.arange(len(inst), device=dev).to(yc)
+        ax, ay, bx, by, ra, rb = torch.stack([ax, ay, bx, by, ra, rb]).index_select(1, inst)
         ex, ey = bx - ax, by - ay
         ee = (ex * ex + ey * ey).clamp_(min=1e-12)
-        ne = ee.sqrt()
+        il = ee.rsqrt()
+        ux, uy = ex * il, ey * il                                                   # the unit axis u
         big = 1e6
 
         def run(a, b, lo, hi):  # the x with lo <= a x + b <= hi (torch.where is slow on CPU: arithmetic)
@@ -563,39 +569,39 @@ class TorchRenderer:
             return torch.minimum(u, v), torch.maximum(u, v)
 
         dy = yc - ay
-        # The stadium: the hull of its two end discs' runs and the run of the band between them; a run
-        # that is empty is turned inside out by ``big`` so that it drops out of the hull.
-        hA = R * R - dy * dy
-        hB = R * R - (yc - by) ** 2
+        # The hull: its two discs' runs and the run of the quadrilateral between their outer tangents; a
+        # run that is empty is turned inside out by ``big`` so that it drops out of the hull.
+        hA = ra * ra - dy * dy
+        hB = rb * rb - (yc - by) ** 2
         sA = hA.clamp(min=_TINY).sqrt_() - (-hA).clamp_(min=0) * big
         sB = hB.clamp(min=_TINY).sqrt_() - (-hB).clamp_(min=0) * big
         lo, hi = torch.minimum(ax - sA, bx - sB), torch.maximum(ax + sA, bx + sB)
-        # Band: 0 <= (c - A).e <= |e|^2 and |(c - A) x e| <= R |e|, with c = (x, yc).
-        b1 = dy * ey - ax * ex
-        l1, h1 = run(ex, b1, 0.0, ee)
-        l2, h2 = run(-ey, dy * ex + ax * ey, -R * ne, R * ne)
-        lb, hb = torch.maximum(l1, l2), torch.minimum(h1, h2)
-        # A segment seen (nearly) end-on, and an ellipsoid's, has no band: its inequalities degenerate to
-        # the whole line (and the end discs cover it to within ~1e-3 px).
+        # The tangents touch the discs where their outward normal is m = sin u +- cos n (n = u turned a
+        # quarter), sin = (ra - rb) / |e|; the quadrilateral: ra sin <= w.u <= |e| + rb sin and w.m <= ra
+        # for both m, with w = c - A and c = (x, yc), so that w.u = x ux + wu and w.n = -x uy + wn.
+        sn = ((ra - rb) * il).clamp_(-1.0, 1.0)
+        cs = (1.0 - sn * sn).clamp_(min=_TINY).sqrt_()
+        wu, wn = dy * uy - ax * ux, ax * uy + dy * ux
+        lb, hb = run(ux, wu, ra * sn, ee * il + rb * sn)
+        for side in (cs, -cs):
+            l2, h2 = run(sn * ux - side * uy, sn * wu + side * wn, -big, ra)
+            lb, hb = torch.maximum(lb, l2), torch.minimum(hb, h2)
+        # A segment seen (nearly) end-on, and an ellipsoid's, has no quadrilateral: its inequalities
+        # degenerate to the whole line (and the discs cover it to within ~1e-3 px).
         empty = (lb - hb).clamp_(min=0).add_((ee < 0.05 ** 2).to(lb)) * big
         lo, hi = torch.minimum(lo, lb + empty), torch.maximum(hi, hb - empty)
-        # The piece's share of the axis (a pixel on the boundary between two pieces may come twice).
-        share = sol.piece_share.to(dev).index_select(0, piece % Qn)                # (rows, 2)
-        l3, h3 = run(ex, b1, share[:, 0] * ee, share[:, 1] * ee)
-        lo, hi = torch.maximum(lo, l3), torch.minimum(hi, h3)
         x0 = (lo - 0.5).ceil_().clamp_(0, S)
         x1 = (hi - 0.5).floor_().clamp_(-1, S - 1)
         W = (x1 - x0 + 1).clamp_(min=0).long()
         keep = (W > 0).nonzero().squeeze(1)                                        # rows with pixels
-        piece, W = piece.index_select(0, keep), W.index_select(0, keep)
+        inst, W = inst.index_select(0, keep), W.index_select(0, keep)
         x0, y = torch.stack([x0, yc]).index_select(1, keep).sub_(torch.tensor([[0.0], [0.5]], device=dev))
-        nk = piece // Qn
-        q = piece - nk * Qn
-        cover = tab[:_COVER_ROWS].index_select(1, nk * sol.num + sol.piece_solid.to(dev).index_select(0, q))
+        nk = inst // Pn
+        cover = tab[:_COVER_ROWS].index_select(1, inst)
         cover[1:4] += y * cover[7:10]                                               # d at (0, y)
         base = nk * (S * S) + (y * S + x0).long()
         starts = torch.bincount(nk // K, minlength=N).cumsum(0).tolist()
-        return (cover, x0, W, base, q.int(), nk, y), [0] + starts
+        return (cover, x0, W, base, (inst - nk * Pn).int(), nk, y), [0] + starts
 
     def _fast(self, geo, out):
         """Images of the fast mode, written into ``out (N, K, S, S, 3)`` uint8: ``_fast_runs`` for all the
@@ -616,12 +622,10 @@ class TorchRenderer:
         the distance at each of the R samples, so that a sample is covered where that is <= 0; its depth
         is where the ray enters the sphere around that axis point (exact for a limb seen side-on, and only
         used to order solids). The multisample z-buffer is a ``scatter_reduce("amin")`` of one int32 key
-        per sample: the depth in 2^-19 m above the pair's culling piece, with bit 30 set where the sample
-        is not covered, so that each pair's key is its own (a pixel on the boundary of two pieces of a
-        solid comes twice, and only one of them may win). ``_fast_resolve`` then shades each pair that won
-        a sample once, at the pixel centre."""
+        per sample: the depth in 2^-20 m above the solid's index, with bit 30 set where the sample is not
+        covered. ``_fast_resolve`` then shades each pair that won a sample once, at the pixel centre."""
         S, K, N = self.image_size, len(self.azimuths), len(out)
-        cover, x0, W, base, q, _, _ = runs
+        cover, x0, W, base, p, _, _ = runs
         start = W.cumsum(0) - W
         row = torch.repeat_interleave(W)                                            # each pair's run
         local = torch.arange(len(row), device=row.device)
@@ -654,8 +658,8 @@ class TorchRenderer:
         grad *= g
         depth = ts - (r * r - dist2).mul_(inv).clamp_(min=_TINY).sqrt_()
         gap = dist.sub_(r)
-        q = q.index_select(0, row)
-        key = (depth.clamp_(0.0, 31.0).mul_(2.0 ** 19).int() << _PIECE_BITS) | q
+        p = p.index_select(0, row)
+        key = (depth.clamp_(0.0, 31.0).mul_(2.0 ** 20).int() << _SOLID_BITS) | p
         offs = (self._sample_offsets.to(gap) - 0.5)                           # (R, 2) from the centre
         Rn = len(offs)
         sd = torch.addmm(gap[None].expand(Rn, -1), offs, grad)               # (R, T)
@@ -664,9 +668,9 @@ class TorchRenderer:
         keys = torch.full((Rn, N * K * S * S), _FAST_EMPTY, dtype=torch.int32, device=gap.device)
         for i in range(Rn):
             keys[i].scatter_reduce_(0, pix, miss[i], "amin")
-        self._fast_resolve(keys, tab, runs, row, x, q, pix, key, out)
+        self._fast_resolve(keys, tab, runs, row, x, p, pix, key, out)
 
-    def _fast_resolve(self, keys, tab, runs, row, x, q, pix, key, out):
+    def _fast_resolve(self, keys, tab, runs, row, x, p, pix, key, out):
         """The multisample resolve of the z-buffer ``keys (R, N K S S)`` of the pairs (``_fast_cover``):
         each sample's colour is its winning pair's shading at the pixel centre (OpenGL shades a triangle
         once per pixel, at the centre, for all the samples it covers), the background's where no solid
@@ -678,7 +682,7 @@ class TorchRenderer:
             won += keys[i].index_select(0, pix) == key
         w = won.nonzero().squeeze(1)
         pix, won, key, x = pix.index_select(0, w), won.index_select(0, w), key.index_select(0, w), x.index_select(0, w)
-        p = self.solids.piece_solid.to(pix.device).index_select(0, q.index_select(0, w))
+        p = p.index_select(0, w)
         row = row.index_select(0, w)
         nk, y = runs[5].index_select(0, row), runs[6].index_select(0, row)
         colour = self._fast_colour(tab[_SHADE_ROW:].index_select(1, nk * self.solids.num + p), x, y, p,
@@ -699,7 +703,7 @@ class TorchRenderer:
         fast z-buffer key is ``key``: where the centre ray enters the solid (exactly, ``_cone_entry``), or,
         where that ray misses it (a sample on the silhouette did not), at the key's depth, just off its
         outline."""
-        t_key = (key >> _PIECE_BITS).float() * 2.0 ** -19
+        t_key = (key >> _SOLID_BITS).float() * 2.0 ** -20
         ox, oy, oz, ra, L, rb, sn, b00, b01, b02, b10, b11, b12, b20, b21, b22 = rows
         step, tan = 2 * self._tan / self.image_size, self._tan
         cx, cy = x.mul(step).add_(0.5 * step - tan), y.mul(-step).add_(tan - 0.5 * step)  # camera ray (cx, cy, -1)
