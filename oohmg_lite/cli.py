@@ -488,7 +488,9 @@ def cmd_bench(a) -> None:
         raise OohmgError("bench: --poses and --repeats must be at least 1")
     if a.threads is not None and not 1 <= a.threads <= 1024:
         raise OohmgError(f"bench: --threads must be at least 1, got {a.threads} (leave it out for torch's default)")
-    rep = bench.run(n_poses=a.poses, repeats=a.repeats, threads=a.threads)
+    if a.pipeline_steps is not None and a.pipeline_steps < 1:
+        raise OohmgError(f"bench: --pipeline-steps must be at least 1, got {a.pipeline_steps}")
+    rep = bench.run(n_poses=a.poses, repeats=a.repeats, threads=a.threads, pipeline_steps=a.pipeline_steps)
     _write((json.dumps(rep, indent=2) if a.json else bench.format_report(rep)) + "\n")
 
 
@@ -582,11 +584,12 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("experiment", help="the paper's tables from scratch (Table 1, Table 2's question, Text vs Random, "
                                           "methods); one JSON row per line")
     s.add_argument("name", choices=["lambda", "text-vs-random", "score-vs-tpa", "methods", "completion", "paraphrases",
-                                    "all"],
+                                    "root-motion", "all"],
                    help="completion: the motion model against interpolation on the whole held-out clips, per key "
                         "gap, with realism statistics next to the mocap's; paraphrases: every pose method on the "
-                        "160 held-out paraphrases, judged geometrically, with 95%% intervals and chance (a few "
-                        "minutes; --config does not apply to either)")
+                        "160 held-out paraphrases, judged geometrically, with 95%% intervals and chance; "
+                        "root-motion: 15-s motions of 28 held-out texts, do held poses stay and locomotion walk "
+                        "(a few minutes; --config does not apply to these three)")
     s.add_argument("--config", choices=["quick", "notebook", "lite", "paper"], default="lite")
     s.add_argument("--json", metavar="OUT", help="also write the whole report as JSON")
     s.set_defaults(fn=cmd_experiment)
@@ -596,6 +599,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--poses", type=int, default=32)
     s.add_argument("--repeats", type=int, default=3)
     s.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    s.add_argument("--pipeline-steps", type=int, default=None, metavar="N",
+                   help="stop VPoserOptimize through the pipeline after N steps (default: run it to convergence, "
+                        "as a user does; N gives a quick lower bound)")
     s.set_defaults(fn=cmd_bench)
     return p
 

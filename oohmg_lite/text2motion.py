@@ -184,20 +184,29 @@ def _latents(n: int, model, seed: int | None) -> torch.Tensor | None:
     return torch.randn(n, model.config.latent_dim, generator=g)
 
 
-def plant_feet(feats: torch.Tensor, moving: torch.Tensor, fps: float = FPS) -> torch.Tensor:
-    """``(T, 136)`` features, ``moving (T,)`` bool -> features whose root moves, at the ``moving`` frames, so
-    that the lower foot stays where it is on the floor: the pelvis is carried by the planted foot, as in
-    walking, instead of gliding at a set speed while the feet slide. Its horizontal velocity there becomes
-    minus the planted foot's (the ball of the lower foot, in the body's heading frame); turning and the
-    other frames are left as they are."""
+def plant_feet(feats: torch.Tensor, path: torch.Tensor, fps: float = FPS) -> torch.Tensor:
+    """``(T, 136)`` features and the prompt's root path ``(T, 3)`` (``PosePrompt.root_velocity``) ->
+    features whose root, where the path moves, is carried by the planted foot, as in walking, instead of
+    gliding at the path's speed while the feet slide. The planted foot is the one that moves backwards
+    along the path (relative to the pelvis, as a supporting foot does while the body passes over it); the
+    pelvis's horizontal velocity there becomes minus that foot's (the ball of the foot, in the body's
+    heading frame, the turn between the two frames included). Turning and the still frames are left as
+    they are."""
     from .motion_features import feature_joints
+    moving = path[:, :2].norm(dim=-1) > 0
     if not bool(moving.any()):
         return feats
     feet = feature_joints(feats, fps, trajectory=False)[:, [10, 11]]   # pelvis over the origin, heading 0
-    low = feet[:-1, :, 1].argmin(-1)                                    # the planted foot of each frame
-    t = torch.arange(len(feats) - 1)
-    step = feet[t + 1, low][:, [0, 2]] - feet[t, low][:, [0, 2]]
-    v = -torch.cat([step, step[-1:]]) * fps
+    a, b = feet[:-1], feet[1:]
+    # the next frame's feet in this frame's heading (the body turns by the yaw velocity in between)
+    psi = feats[:-1, YAW_VEL, None] / fps
+    c, s = torch.cos(psi), torch.sin(psi)
+    bx, bz = c * b[..., 0] + s * b[..., 2], -s * b[..., 0] + c * b[..., 2]
+    step = torch.stack([bx - a[..., 0], bz - a[..., 2]], -1)          # (T - 1, 2 feet, 2)
+    way = path[:-1, :2] / path[:-1, :2].norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    planted = (step * way[:, None]).sum(-1).argmin(-1)                 # the foot going backwards most
+    v = -step[torch.arange(len(step)), planted]
+    v = torch.cat([v, v[-1:]]) * fps
     out = feats.clone()
     out[moving, VEL] = v[moving].to(out.dtype)
     return out
@@ -225,7 +234,7 @@ def generate_motions_from_prompts(prompts: Sequence[PosePrompt], model=None, see
         feats = _complete(model, known, mask, z).cpu()
         for j, i in enumerate(idx):
             if prompts[i].root_velocity is not None:
-                feats[j] = plant_feet(feats[j], prompts[i].root_velocity[:, :2].norm(dim=-1) > 0, fps)
+                feats[j] = plant_feet(feats[j], prompts[i].root_velocity, fps)
         pose, trans = from_features(feats, fps)
         for j, i in enumerate(idx):
             out[i] = Motion(pose[j], trans[j], fps, prompts[i])

@@ -12,7 +12,7 @@ EXPECTED = {"render_5views_64px_poses_per_s", "render_5views_224px_poses_per_s",
 
 
 def test_bench_measures_every_stage_with_the_shipped_weights():
-    rep = bench.run(n_poses=4, repeats=1, threads=1)
+    rep = bench.run(n_poses=4, repeats=1, threads=1, pipeline_steps=5)
     assert rep["skipped"] == {}
     assert EXPECTED <= set(rep["results"]) and all(v > 0 for v in rep["results"].values())
     r = rep["ratios"]
@@ -25,7 +25,7 @@ def test_bench_measures_every_stage_with_the_shipped_weights():
     assert abs(r["torch_render_speedup_over_pyrender"] - rep["results"]["render_5views_64px_torch_poses_per_s"]
                / rep["results"]["render_5views_64px_poses_per_s"]) < 1e-9
     assert "torch_pipeline_speedup_over_pyrender" in r
-    assert 1 <= rep["results"]["vposer_optimize_pipeline_steps"] <= bench.PIPELINE_STEPS
+    assert 1 <= rep["results"]["vposer_optimize_pipeline_steps"] <= 5
     assert "generator_speedup_over_vposer_optimize_pipeline" in r
 
 
@@ -38,7 +38,10 @@ def test_fresh_texts_never_repeat():
 def test_bench_cli_json_and_bad_input():
     out = subprocess.run([sys.executable, "-m", "oohmg_lite", "bench", "--poses", "0"], capture_output=True, text=True)
     assert out.returncode == 2 and "at least 1" in out.stderr and "Traceback" not in out.stderr
+    out = subprocess.run([sys.executable, "-m", "oohmg_lite", "bench", "--pipeline-steps", "0"], capture_output=True,
+                         text=True)
+    assert out.returncode == 2 and "--pipeline-steps must be at least 1" in out.stderr and "Traceback" not in out.stderr
     out = subprocess.run([sys.executable, "-m", "oohmg_lite", "bench", "--json", "--poses", "2", "--repeats", "1",
-                          "--threads", "1"], capture_output=True, text=True, timeout=600)
+                          "--threads", "1", "--pipeline-steps", "3"], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr
     assert EXPECTED <= set(json.loads(out.stdout)["results"])

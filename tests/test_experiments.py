@@ -170,3 +170,37 @@ def test_clip_root_speeds_say_the_data_never_holds_still():
     assert len(rows) == 15 and {"walk", "run", "getup_facedown"} <= set(rows)
     assert all(r["still_fraction"] < 0.6 and r["mean_speed_m_s"] > 0.2 for r in rows.values())
     assert rows["walk"]["still_fraction"] == 0.0 and rows["run"]["mean_speed_m_s"] > 3.0
+
+
+def test_root_motion_report_holds_stay_and_steps_walk(tmp_path):
+    """Issue 10 §2 on the 28 held-out motion texts with the shipped models, 15 s each. Measured: all 16
+    held poses keep their pelvis in place (max drift 0.00 m) and 8 of the 12 locomotion texts walk
+    (19-32 lead swaps, 3.0-7.6 m); the other 4 texts' generated poses are not steps, so they hold. Mean
+    foot skating 0.24 (holds) and 0.3-0.5 m/s (walks) against the mocap clips' 0.03-0.73."""
+    rep = ex.run_experiment("root-motion", out=tmp_path / "r.json", progress=False)
+    s = rep["summary"]
+    assert s["hold"]["n"] == 16 and s["locomotion"]["n"] == 12
+    assert s["hold"]["passed"] >= 15 and s["locomotion"]["passed"] >= 6
+    assert s["hold"]["ci95"][0] <= s["hold"]["passed"] / 16 <= s["hold"]["ci95"][1]
+    mocap = s["mocap_foot_skating_m_s"]
+    assert 0.0 < mocap["min"] < mocap["mean"] < mocap["max"] < 1.0
+    assert s["hold"]["foot_skating_m_s"] < mocap["max"] and s["locomotion"]["foot_skating_m_s"] < mocap["max"]
+    for r in rep["rows"]:
+        if r["kind"] == "hold":
+            assert r["pass"] == (r["max_drift_m"] <= ex.HOLD_RADIUS_M)
+        elif r["pass"]:
+            assert r["lead_swaps"] >= ex.WALK_MIN_SWAPS and r["travel_m"] >= ex.WALK_MIN_TRAVEL_M
+    saved = json.loads((tmp_path / "r.json").read_text())
+    assert saved["summary"] == s and saved["command"].startswith("python -m oohmg_lite experiment root-motion")
+
+
+def test_motion_prompts_file_is_checked(tmp_path):
+    bad = tmp_path / "m.jsonl"
+    bad.write_text('{"text": "a walk", "kind": "dance"}\n')
+    with pytest.raises(OohmgError, match="kind must be 'hold' or 'locomotion'"):
+        ex.load_motion_prompts(bad)
+    bad.write_text('{"text": "a walk"}\n')
+    with pytest.raises(OohmgError, match="is not a JSON object with 'text' and 'kind'"):
+        ex.load_motion_prompts(bad)
+    rows = ex.load_motion_prompts()
+    assert len(rows) == 28 and {r["kind"] for r in rows} == {"hold", "locomotion"}

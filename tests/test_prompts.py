@@ -106,3 +106,80 @@ def test_default_initial_pose_is_the_prior_zero_latent():
         pytest.skip(f"no shipped prior: {e}")
     q = P.with_initial_pose(P.pose_prompt(torch.zeros(24, 3), T=20))
     assert torch.allclose(q.keys[0].pose, want) and q.keys[0].pose.abs().sum() > 0
+
+
+# ------------------------------------------------------------------------------------------- the root path
+def _step_and_held():
+    """A mocap frame that is a step (the walk clip's) and one that is not (standing at rest), root at identity."""
+    from oohmg_lite import data
+    from oohmg_lite.prompts import is_step
+    walk = data.resample(data.load_clip("walk"), 20.0).pose.clone()
+    walk[:, 0] = 0
+    step = walk[is_step(walk)][0]
+    return step, torch.zeros(24, 3)
+
+
+def test_is_step_tells_a_step_from_a_held_pose():
+    from oohmg_lite.prompts import is_step
+    step, held = _step_and_held()
+    assert is_step(torch.stack([step, held])).tolist() == [True, False]
+
+
+def test_root_path_of_held_texts_is_still():
+    """No text's pose is a step: speed 0 at every frame, and no key added."""
+    from oohmg_lite.prompts import with_root_path
+    step, held = _step_and_held()
+    p = P.with_initial_pose(P.from_keys([(30, "hold it")], T=61, generator=lambda t: held[None].expand(len(t), -1, -1)),
+                            held)
+    q = with_root_path(p)
+    assert q.root_velocity.shape == (61, 3) and float(q.root_velocity.abs().max()) == 0.0
+    assert list(q.keys) == [0, 30] and "stays in place" in repr(q)
+
+
+def test_root_path_of_a_step_walks_with_alternating_feet():
+    """A step text: keys every half step from one step after the initial pose to the end, alternating the
+    step, a passing pose (the foot behind lifted, the other planted), the mirrored step and the other
+    passing pose; forward speed step_speed() once walking, 0 at the held start; a repeated step text is
+    one walk, not a restart."""
+    from oohmg_lite import skeleton
+    from oohmg_lite.prompts import step_frames, step_speed, with_root_path
+    step, held = _step_and_held()
+    gen = lambda t: step[None].expand(len(t), -1, -1)  # noqa: E731
+    p = P.with_initial_pose(P.from_keys([(30, "walking"), (90, "walking")], T=151, generator=gen), held)
+    q = with_root_path(p)
+    n = step_frames(step)
+    assert 6 <= n <= 30
+    frames = list(q.keys)
+    assert frames[0] == 0 and n <= frames[1] <= n + n // 2 + 1     # walking starts one step after the start
+    assert len(frames) > 150 / n                            # about two keys a step, to the end
+    gaps = torch.tensor(frames[1:]).diff()
+    assert int(gaps.min()) >= n // 2 and int(gaps.max()) <= n // 2 + 1
+    # the feet alternate: which ankle is ahead flips every second key past the start
+    j = skeleton.root_relative_joints(torch.stack([q.keys[f].pose for f in frames[1:]]))
+    ahead = torch.sign(j[:, 7, 2] - j[:, 8, 2])
+    steps_only = ahead[::2]
+    assert bool((steps_only[1:] != steps_only[:-1]).all())
+    # passing poses: one foot lifted while the other stays low (world heights, standing on the lowest joint)
+    world = skeleton.forward_kinematics(torch.stack([q.keys[f].pose for f in frames[2::2]]))
+    feet = world[:, [10, 11], 1] - world[..., 1].amin(-1, keepdim=True)
+    assert bool(((feet.max(-1).values - feet.min(-1).values) > 0.03).float().mean() > 0.8)
+    v = q.root_velocity
+    assert float(v[0, 1]) == 0.0 and abs(float(v[-1, 1]) - step_speed()) < 1e-6
+    assert float(v[:, 0].abs().max()) == 0.0 and float(v[:, 2].abs().max()) == 0.0
+    assert 0.3 < step_speed() < 2.0                          # a walking pace (measured 0.84 m/s)
+    assert "travels" in repr(q)
+
+
+def test_given_poses_keep_their_keys_and_a_path_can_be_given():
+    from oohmg_lite.prompts import with_root_path
+    step, held = _step_and_held()
+    p = P.from_keys([(10, step), (40, held)], T=50)
+    q = with_root_path(p)
+    assert list(q.keys) == [10, 40] and float(q.root_velocity.abs().max()) == 0.0
+    v = torch.zeros(50, 3)
+    v[:, 1] = 1.0
+    assert torch.equal(with_root_path(p, v).root_velocity, v)
+    with pytest.raises(OohmgError, match=r"root_velocity must be a finite \(50, 3\)"):
+        with_root_path(p, torch.zeros(49, 3))
+    with pytest.raises(OohmgError, match="root_velocity must be a finite"):
+        with_root_path(p, torch.full((50, 3), float("nan")))

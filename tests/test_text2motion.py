@@ -319,3 +319,55 @@ def test_keys_on_window_borders_do_not_jump(model, mocap_range):
     m = t2m.keys_to_motion(keys, T=301, generator=load_text2pose().generate, model=model)
     v, _ = _speed_acc(m.joints())
     assert float(v.max()) < mocap_range[0]
+
+
+# ------------------------------------------------------------------------------------------- the root path
+def _step_pose():
+    from oohmg_lite.prompts import is_step
+    walk = data.resample(data.load_clip("walk"), 20.0).pose.clone()
+    walk[:, 0] = 0
+    return walk[is_step(walk)][0]
+
+
+def test_held_and_walking_texts_over_15_seconds(model, bank):
+    """Issue 10 §2 on the shipped model, 15 s (301 frames): a text whose pose is held keeps its pelvis
+    where it started (the root path gives speed 0 and the model keeps it), and the same without the
+    root path wanders (measured 1.2-5.9 m on the held-out texts); a step text walks with alternating feet
+    (>= 8 lead swaps, >= 3 m; measured 19-32 swaps, 3.0-7.6 m) and its planted feet do not slide beyond
+    the mocap's own range (mean foot skating under 0.73 m/s, the mocap's worst clip)."""
+    from oohmg_lite.eval.experiments import lead_swaps, root_motion_stats
+    held = bank[0:1]
+    step = _step_pose()[None]
+    stay = t2m.text_to_motion("hold it", T=301, generator=lambda t: held, model=model)
+    assert stay.prompt.root_velocity is not None
+    assert root_motion_stats(stay.joints())["max_drift_m"] < 0.05
+    wander = t2m.text_to_motion("hold it", T=301, generator=lambda t: held, model=model, root_path=False)
+    assert wander.prompt.root_velocity is None
+    assert root_motion_stats(wander.joints())["max_drift_m"] > 0.5
+    walk = t2m.text_to_motion("walking", T=301, generator=lambda t: step, model=model)
+    st = root_motion_stats(walk.joints())
+    assert st["lead_swaps"] >= 8 and st["travel_m"] >= 3.0, st
+    assert lead_swaps(walk.joints()) == st["lead_swaps"]
+    assert st["foot_skating_m_s"] < 0.73, st
+
+
+def test_plant_feet_keeps_the_supporting_foot_still():
+    """Where the root path moves, the pelvis is carried by the foot that goes backwards (the supporting
+    foot): that foot's world position does not change from one frame to the next, the pelvis travels
+    forward, and the frames where the path is still are untouched."""
+    from oohmg_lite.motion_features import VEL, from_features, to_features
+    from oohmg_lite.skeleton import forward_kinematics
+    c = data.resample(data.load_clip("walk"), 20.0)
+    f = to_features(c.pose, c.trans, 20.0)
+    path = torch.zeros(len(f), 3)
+    path[5:20, 1] = 1.0
+    g = t2m.plant_feet(f, path)
+    moving = path[:, 1] > 0
+    assert torch.equal(g[~moving], f[~moving]) and not torch.equal(g[moving, VEL], f[moving, VEL])
+    assert float(g[moving, VEL.start + 1].mean()) > 0.3          # forward, about the walk's own speed
+    pose, trans = from_features(g)
+    feet = forward_kinematics(pose, trans)[:, [10, 11], :][:, :, [0, 2]]
+    t = torch.arange(5, 19)
+    slide = (feet[t + 1] - feet[t]).norm(dim=-1).min(-1).values   # the planted foot of each frame
+    assert float(slide.max()) < 1e-4
+    assert torch.equal(t2m.plant_feet(f, torch.zeros(len(f), 3)), f)

@@ -27,7 +27,6 @@ from ..errors import OohmgError
 TEXT = "a person raising both arms above the head"
 TORCH_BATCH_FACTOR = 8
 TPA_BATCH_FACTOR = 32
-PIPELINE_STEPS = 20  # VPoserOptimize through the pipeline: steps timed
 
 
 def _fresh_texts():
@@ -55,8 +54,13 @@ def machine() -> dict:
             "cuda": torch.cuda.is_available()}
 
 
-def run(n_poses: int = 32, repeats: int = 3, frames: int = 60, threads: int | None = None, seed: int = 0) -> dict:
-    """Measure every available stage; returns a JSON-ready dict of settings, times, ratios and skips."""
+def run(n_poses: int = 32, repeats: int = 3, frames: int = 60, threads: int | None = None, seed: int = 0,
+        pipeline_steps: int | None = None) -> dict:
+    """Measure every available stage; returns a JSON-ready dict of settings, times, ratios and skips.
+
+    pipeline_steps: the most steps of VPoserOptimize through the original pipeline; None (default) runs it
+    as a user does, until it converges (its own tolerance and patience, 150-250 steps for a text), timed
+    once; a small number keeps a smoke run short (its time is then a lower bound)."""
     if threads:
         torch.set_num_threads(threads)
     torch.manual_seed(seed)
@@ -68,7 +72,7 @@ def run(n_poses: int = 32, repeats: int = 3, frames: int = 60, threads: int | No
     batch, tpa_batch = TORCH_BATCH_FACTOR * n_poses, TPA_BATCH_FACTOR * n_poses
     many = bank[torch.randint(len(bank), (max(batch, tpa_batch),), generator=g)]
     out: dict = {"settings": {"n_poses": n_poses, "torch_batch": batch, "tpa_batch": tpa_batch, "repeats": repeats,
-                              "frames": frames, "text": TEXT, "seed": seed},
+                              "frames": frames, "text": TEXT, "seed": seed, "pipeline_steps": pipeline_steps},
                  "machine": machine(), "results": {}, "ratios": {}, "skipped": {}}
     res, skipped = out["results"], out["skipped"]
 
@@ -120,9 +124,10 @@ def run(n_poses: int = 32, repeats: int = 3, frames: int = 60, threads: int | No
         texts = _fresh_texts()
         res["vposer_optimize_ms"] = 1000 * _median_seconds(lambda: opt.generate([next(texts)]), repeats)
         res["vposer_optimize_steps"] = opt.last_run.steps
-        # Through the differentiable original pipeline (the paper's baseline): a render and an image tower
-        # per step, so the bench times PIPELINE_STEPS steps only; a converged run takes several times longer.
-        opt = VPoserOptimize(state["tpa"], load_prior(), steps=PIPELINE_STEPS, objective="pipeline")
+        # Through the differentiable original pipeline (the paper's baseline: CLIP through a renderer): a
+        # render and an image tower per step, run to convergence (or pipeline_steps) and timed once.
+        limit = {} if pipeline_steps is None else {"steps": pipeline_steps}
+        opt = VPoserOptimize(state["tpa"], load_prior(), objective="pipeline", **limit)
         res["vposer_optimize_pipeline_ms"] = 1000 * _median_seconds(lambda: opt.generate([next(texts)]), 1)
         res["vposer_optimize_pipeline_steps"] = opt.last_run.steps
 
@@ -161,7 +166,7 @@ def run(n_poses: int = 32, repeats: int = 3, frames: int = 60, threads: int | No
             r[name] = res[torch_key] / res[gl_key]
     if "text_to_pose_ms" in res and "vposer_optimize_ms" in res:
         r["generator_speedup_over_vposer_optimize"] = res["vposer_optimize_ms"] / res["text_to_pose_ms"]
-    if "text_to_pose_ms" in res and "vposer_optimize_pipeline_ms" in res:  # a lower bound: PIPELINE_STEPS steps
+    if "text_to_pose_ms" in res and "vposer_optimize_pipeline_ms" in res:  # a lower bound with pipeline_steps
         r["generator_speedup_over_vposer_optimize_pipeline"] = res["vposer_optimize_pipeline_ms"] / res["text_to_pose_ms"]
     if "text_to_motion_ms" in res and "interpolation_ms" in res:
         r["text_to_motion_over_interpolation_time"] = res["text_to_motion_ms"] / res["interpolation_ms"]

@@ -42,7 +42,7 @@ from ..assets import atomic_write
 from ..errors import OohmgError
 from ..motion_features import FPS
 
-EXPERIMENTS = ("lambda", "text-vs-random", "score-vs-tpa", "methods", "completion", "paraphrases")
+EXPERIMENTS = ("lambda", "text-vs-random", "score-vs-tpa", "methods", "completion", "paraphrases", "root-motion")
 
 SEEN_TEXTS_SEED_OFFSET = 11  # seen_texts' draw of the training captions: a stream of its own
 
@@ -669,6 +669,12 @@ def run_experiment(name: str, config="lite", out: str | Path | None = None, prog
         from .heldout import paraphrase_report
         return paraphrase_report()["rows"]
     fns["paraphrases"] = paraphrases
+
+    def root_motion():  # issue 10 section 2: held poses stay, locomotion walks (15-s motions)
+        rep = root_motion_report()
+        extra["root-motion"] = {"summary": rep["summary"], "criteria": rep["criteria"], "seconds_of_motion": rep["seconds"]}
+        return rep["rows"]
+    fns["root-motion"] = root_motion
     clock = time.time()
     rows, seconds = {}, {}
     for n in names:
@@ -684,10 +690,10 @@ def run_experiment(name: str, config="lite", out: str | Path | None = None, prog
               "command": f"python -m oohmg_lite experiment {name} --config {preset}"
                          + (f" --json {out}" if out is not None else ""),
               "torch_threads": c.threads, "torch": torch.__version__}
-    if name == "completion":
-        result.update(extra["completion"])
-    elif extra:
-        result["completion"] = extra["completion"]
+    if name in extra:
+        result.update(extra[name])
+    else:
+        result.update(extra)
     if out is not None:
         text = json.dumps(result, indent=1) + "\n"
         atomic_write(Path(out), lambda tmp: Path(tmp).write_text(text))
