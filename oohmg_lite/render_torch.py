@@ -389,6 +389,8 @@ class TorchRenderer:
         dirs = np.stack([camera_direction(a, self.elevation_deg) for a in self.azimuths])
         self._dirs = torch.from_numpy(dirs).float()                                            # (K, 3)
         self._R = torch.from_numpy(np.stack([look_at_rotation(d) for d in dirs])).float()      # (K, 3, 3)
+        lateral = self._R[:, :, :2].transpose(1, 2) / (_FIT_MARGIN * self._tan)               # (K, 2, 3)
+        self._reach = torch.cat([lateral, -lateral], 1).add(self._R[:, None, :, 2]).reshape(-1, 3)  # see _setup
         self._light = torch.from_numpy(np.stack([camera_direction(a, self.elevation_deg + LIGHT_RAISE_DEG)
                                                  for a in self.azimuths])).float()             # (K, 3)
         # For the fast mode's shading, per view and pixel (K S S): the unit direction to the camera v and to
@@ -440,10 +442,10 @@ class TorchRenderer:
         else:
             centre = f(self._rest_centre).expand(len(P), 3)
         R, dirs, tan = f(self._R), f(self._dirs), self._tan
-        K = len(dirs)
-        cam = (R.transpose(1, 2).reshape(3 * K, 3) @ (verts - centre[..., None])).unflatten(1, (K, 3))
-        lateral = torch.maximum(cam[:, :, 0].abs(), cam[:, :, 1].abs())               # (N, K, V)
-        d = (lateral / (_FIT_MARGIN * tan) + cam[:, :, 2]).amax((1, 2)).clamp(min=self.distance)  # (N,)
+        # The camera distance that keeps every vertex in every view's frame: the most, over the vertices,
+        # of max(|x|, |y|) / (margin tan) + z in camera coordinates, i.e. of 4 linear functionals per view.
+        F = f(self._reach)                                                             # (4 K, 3)
+        d = ((F @ verts).amax(2) - centre @ F.T).amax(1).clamp(min=self.distance)      # (N,)
         eye = d[:, None, None] * dirs                                                  # (N, K, 3)
         j = sol.joint.to(dev)
         Gp = G[:, j]                                                                   # (N, P, 3, 3)
@@ -610,10 +612,11 @@ class TorchRenderer:
         runs, starts = self._fast_runs(geo, tab)
         for a in range(0, len(out), self.chunk):
             b = min(a + self.chunk, len(out))
-            self._fast_cover(tab, [v[..., starts[a]:starts[b]] for v in runs], a, out[a:b])
+            self._fast_cover(tab, runs[0], starts[a], [v[starts[a]:starts[b]] for v in runs[1:]], a, out[a:b])
 
-    def _fast_cover(self, tab, runs, a, out):
-        """Images ``out (N, K, S, S, 3)`` of poses ``a`` to ``a + N`` from their ``runs`` (``_fast_runs``).
+    def _fast_cover(self, tab, cover, r0, runs, a, out):
+        """Images ``out (N, K, S, S, 3)`` of poses ``a`` to ``a + N`` from their ``runs`` (``_fast_runs``,
+        but for ``cover``, whose columns are those of all poses' runs, and these poses' first is ``r0``).
         Each (pixel, solid) pair is judged from its pixel-centre ray: the signed distance from the ray's
         line to the solid, as the spheres along its axis see it, ``min_z |line - (0, 0, z)| - r(z)`` over
         ``z`` in ``[0, L]``, in closed form (the squared distance to the axis point is ``D^2 + A (z - z*)^2``,
@@ -625,13 +628,13 @@ class TorchRenderer:
         per sample: the depth in 2^-20 m above the solid's index, with bit 30 set where the sample is not
         covered. ``_fast_resolve`` then shades each pair that won a sample once, at the pixel centre."""
         S, K, N = self.image_size, len(self.azimuths), len(out)
-        cover, x0, W, base, p, _, _ = runs
+        x0, W, base, p, _, _ = runs
         start = W.cumsum(0) - W
         row = torch.repeat_interleave(W)                                            # each pair's run
         local = torch.arange(len(row), device=row.device)
         x = (x0 - start.to(x0)).index_select(0, row).add_(local.to(x0))
         pix = (base - (start + a * K * S * S)).index_select(0, row).add_(local)
-        k, dx, dy, dz, Xx, Xy, Xz, Yx, Yy, Yz, ox, oy, oz, ra, L = cover.index_select(1, row)
+        k, dx, dy, dz, Xx, Xy, Xz, Yx, Yy, Yz, ox, oy, oz, ra, L = cover.index_select(1, row + r0)
         k2 = k * k
         dx += x * Xx
         dy += x * Xy
@@ -684,7 +687,7 @@ class TorchRenderer:
         pix, won, key, x = pix.index_select(0, w), won.index_select(0, w), key.index_select(0, w), x.index_select(0, w)
         p = p.index_select(0, w)
         row = row.index_select(0, w)
-        nk, y = runs[5].index_select(0, row), runs[6].index_select(0, row)
+        nk, y = runs[4].index_select(0, row), runs[5].index_select(0, row)
         colour = self._fast_colour(tab[_SHADE_ROW:].index_select(1, nk * self.solids.num + p), x, y, p,
                                    pix % (K * S * S), key)
         ids = torch.arange(len(w), dtype=torch.int32, device=pix.device)
