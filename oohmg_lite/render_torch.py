@@ -332,7 +332,7 @@ def _mesh_normal_parts(u, L, phis, p):
     tau = _profile_tau_fast(rho, uz, L) * (n - 1)
     i = tau.floor().clamp_(0, n - 2)
     flat = p * n + i.long()
-    phi0, phi1 = phis.view(-1).take(flat), phis.view(-1).take(flat + 1)
+    phi0, phi1 = phis.view(-1).index_select(0, flat), phis.view(-1).index_select(0, flat + 1)
     phi = phi0 + (tau - i).clamp_(0, 1) * (phi1 - phi0)
     c = phi.cos() / rho
     return ux * c, uy * c, phi.sin_()
@@ -424,11 +424,12 @@ class TorchRenderer:
         self._sample_offsets = offs                                                             # (R, 2)
 
     # -- geometry shared by both modes -----------------------------------------------------------------
-    def _setup(self, P, T):
+    def _setup(self, P, T, differentiable: bool):
         """Posed solids and cameras for a chunk of poses: canonical ray origins ``o (N, K, P, 3)``, the
         camera-to-canonical maps ``B (N, K, P, 3, 3)``, world-to-canonical ``Q (N, P, 3, 3)`` and, for
-        culling, the pieces' projected boxes ``box (N, K, Q, 4)`` (x0, y0, x1, y1 in pixels) and the
-        solids' projected end spheres ``discs (N, K, P, 2, 3)`` (x, y and a bounding radius in pixels)."""
+        culling, the pieces' projected boxes ``box (N, K, Q, 4)`` (x0, y0, x1, y1 in pixels) for the
+        differentiable mode, or else the solids' projected end spheres ``discs (N, K, P, 2, 3)`` (x, y and
+        a bounding radius in pixels)."""
         sol, dev = self.solids, P.device
 
         def f(x):
@@ -462,7 +463,8 @@ class TorchRenderer:
         m = torch.remainder(look, period)
         fit = torch.where(n_sides > 0, torch.cos(torch.minimum(m, period - m)), 1.0)
         # For culling, spheres through the pinhole: each piece's (see Solids) two end spheres, bounded by
-        # its box, and each solid's.
+        # its box, or each solid's.
+        geo = dict(o=o, B=B, Q=Q, fit=fit)
         with torch.no_grad():
             GM = Gp @ f(sol.M)
             fpx = self.image_size / (2 * tan)
@@ -474,14 +476,17 @@ class TorchRenderer:
                                     self.image_size / 2 - fpx * ce[..., 1] / depth,
                                     fpx * rad / (depth - rad).clamp(min=1e-3)], -1)
 
-            q = sol.piece_solid.to(dev)
-            axis = torch.nn.functional.pad((f(sol.L)[q, None] * f(sol.piece_span))[..., None], (2, 0))
-            px, py, pr = discs_of(origin[:, q, None] + torch.einsum("nqij,qej->nqei", GM[:, q], axis),
-                                  f(sol.piece_bound)[:, None].expand(-1, 2)).unbind(-1)
-            box = torch.stack([(px - pr).amin(-1), (py - pr).amin(-1), (px + pr).amax(-1), (py + pr).amax(-1)], -1)
-            discs = discs_of(origin[:, :, None] + torch.einsum("npij,pej->npei", GM, f(sol.end_axis)),
-                             f(sol.end_bound))
-        return dict(o=o, B=B, Q=Q, box=box, discs=discs, fit=fit)
+            if differentiable:
+                q = sol.piece_solid.to(dev)
+                axis = torch.nn.functional.pad((f(sol.L)[q, None] * f(sol.piece_span))[..., None], (2, 0))
+                px, py, pr = discs_of(origin[:, q, None] + torch.einsum("nqij,qej->nqei", GM[:, q], axis),
+                                      f(sol.piece_bound)[:, None].expand(-1, 2)).unbind(-1)
+                geo["box"] = torch.stack([(px - pr).amin(-1), (py - pr).amin(-1), (px + pr).amax(-1),
+                                          (py + pr).amax(-1)], -1)
+            else:
+                geo["discs"] = discs_of(origin[:, :, None] + torch.einsum("npij,pej->npei", GM, f(sol.end_axis)),
+                                        f(sol.end_bound))
+        return geo
 
     def _pairs(self, geo, margin: float = 0.25):
         """Every (pose, view, solid, pixel) whose pixel meets the solid's projected box (the union of its
@@ -590,12 +595,12 @@ class TorchRenderer:
             lb, hb = torch.maximum(lb, l2), torch.minimum(hb, h2)
         # A segment seen (nearly) end-on, and an ellipsoid's, has no quadrilateral: its inequalities
         # degenerate to the whole line (and the discs cover it to within ~1e-3 px).
-        empty = (lb - hb).clamp_(min=0).add_((ee < 0.05 ** 2).to(lb)) * big
+        empty = (lb - hb).clamp_(min=0).add_((0.05 ** 2 - ee).clamp_(min=0).mul_(1e4)).mul_(big)
         lo, hi = torch.minimum(lo, lb + empty), torch.maximum(hi, hb - empty)
         x0 = (lo - 0.5).ceil_().clamp_(0, S)
         x1 = (hi - 0.5).floor_().clamp_(-1, S - 1)
         W = (x1 - x0 + 1).clamp_(min=0).long()
-        keep = (W > 0).nonzero().squeeze(1)                                        # rows with pixels
+        keep = W.nonzero().squeeze(1)                                              # rows with pixels
         inst, W = inst.index_select(0, keep), W.index_select(0, keep)
         x0, y = torch.stack([x0, yc]).index_select(1, keep).sub_(torch.tensor([[0.0], [0.5]], device=dev))
         nk = inst // Pn
@@ -678,11 +683,12 @@ class TorchRenderer:
         each sample's colour is its winning pair's shading at the pixel centre (OpenGL shades a triangle
         once per pixel, at the centre, for all the samples it covers), the background's where no solid
         covers it; a pixel is the mean of its samples. So each pair that won any sample is shaded once, and
-        weighted by how many it won; the pairs of a pixel are summed in the slot of one of them."""
+        weighted by how many it won; the pairs of a pixel are summed in the slot of one of them, which
+        each of them then writes to the image."""
         S, K, Rn = self.image_size, len(self.azimuths), keys.shape[0]
-        won = (keys[0].index_select(0, pix) == key).int()                       # samples each pair won
-        for i in range(1, Rn):
-            won += keys[i].index_select(0, pix) == key
+        won = torch.full_like(key, Rn)                                            # samples each pair won
+        for i in range(Rn):                                                       # (comparisons are slow)
+            won -= keys[i].index_select(0, pix).bitwise_xor_(key).clamp_(max=1)
         w = won.nonzero().squeeze(1)
         pix, won, key, x = pix.index_select(0, w), won.index_select(0, w), key.index_select(0, w), x.index_select(0, w)
         p = p.index_select(0, w)
@@ -694,11 +700,9 @@ class TorchRenderer:
         slot = keys[0].index_copy_(0, pix, ids).index_select(0, pix).long()        # one winner per pixel
         bg = self.background.to(colour)[:, None]
         acc = torch.zeros_like(colour).index_add_(1, slot, colour.sub_(bg).mul_(won * (255 / Rn)))
-        first = (slot == ids).nonzero().squeeze(1)
         img = out.view(-1, S * S * 3)
         img.copy_(self._background_view.to(img.device).expand_as(img))
-        img.view(-1, 3).index_copy_(0, pix.index_select(0, first),
-                                    acc.index_select(1, first).add_(bg * 255).round_().T.to(torch.uint8))
+        img.view(-1, 3).index_copy_(0, pix, acc.index_select(1, slot).add_(bg * 255).round_().T.to(torch.uint8).contiguous())
 
     def _fast_colour(self, rows, x, y, p, kv, key):
         """Shading at the centres of pixels ``(x, y)`` (float) of solids ``p``, ``kv`` the view and pixel
@@ -815,7 +819,7 @@ class TorchRenderer:
             step = self.chunk if differentiable else max(self.chunk, _FAST_BATCH)
             for a in range(0, len(P), step):
                 p, t = P[a:a + step], None if T is None else T[a:a + step]
-                geo = self._setup(p, t)
+                geo = self._setup(p, t, differentiable)
                 if differentiable:
                     img.append(self._soft(geo, len(p)))
                 else:
