@@ -50,10 +50,14 @@ say which way is up (straight legs and raised arms are a cartwheel too): with 0.
 prompts still sank to a blend with the floor clips' height. The price: a lying pose given without its
 root is stood up; give its root (a ``(24, 3)`` key, ``prompts.Key.use_root``) to lie it down.
 (7) A fair held-out set: three whole clips (``val_clips``) and their mirrors, never seen in training.
-(8) Options measured against interpolation on that set (issue 10; none is in ``lite()`` because none
-beats it at every gap, notebook 04 section 6): ``cubic_base`` (a Catmull-Rom base), ``residual_gate``
-(the residual times ``key_bump``: exact keys, a smooth departure), ``lambda_residual`` (a penalty on the
-residual, so it moves off the base only where that pays), ``p_vel`` (root velocities as a key channel).
+(8) Options measured against interpolation on that set (issue 10, notebook 04 section 7): ``cubic_base``
+(a Catmull-Rom base), ``residual_gate`` (the residual times ``key_bump``: exact keys, a smooth
+departure), ``lambda_residual`` (a penalty on the residual, so it moves off the base only where that
+pays), ``p_vel`` (root velocities as a key channel at the keys); ``lite()`` has the gate and the penalty.
+(9) Root paths (the prompts' ``root_velocity``, ``prompts.with_root_path``): ``p_vel_track`` gives a
+sample's root velocities at every frame, and ``generate`` keeps given velocities exactly; ``p_hold`` makes
+a sample come to rest on (or start from) a frame a person could hold, root velocity 0 -- no clip of the
+kit's holds still; ``loop_frames`` repeats the cyclic clips (walk, run, dances) into long sequences.
 """
 from __future__ import annotations
 
@@ -127,18 +131,22 @@ class MotionConfig:
     def lite(cls, vae: bool = False) -> "MotionConfig":
         """About 10-15 minutes on one busy CPU core; 2.4 MB of weights.
 
-        The generator is regularised for 15 clips: five speeds (0.7-1.4x), dropout 0.15, weight decay,
-        noisy key poses (text-generated poses are never exactly on the data), a velocity loss, and three
-        whole clips held out (``val_clips``: each has a relative left in training -- dance_a, getup_facedown,
-        kick and spin -- so the held-out error measures generalisation, not a motion never seen). The VAE
-        keeps the settings it was shipped with (the time split)."""
+        The generator is regularised for 15 clips: five speeds (0.7-1.4x), dropout 0.15, weight decay, a
+        velocity loss, dense keys in 80 % of the samples (every 2-30 frames), the residual gated to 0 at
+        the keys and penalised between them (``residual_gate``, ``lambda_residual``: exact keys, and level
+        with interpolation at 20-30 frames, notebook 04 section 7), root paths, holds and looped cycles
+        (``p_vel_track``, ``p_hold``, ``loop_frames``: what the prompts' root path needs, notebook 04
+        section 6b), and three whole clips held out (``val_clips``: each has a relative left in training --
+        dance_a, getup_facedown, kick and spin -- so the held-out error measures generalisation, not a
+        motion never seen). The VAE keeps the settings it was shipped with (the time split)."""
         if vae:
             return cls(vae=True, hidden=128, layers=2, heads=4, latent_dim=32, steps=3000, batch_size=16,
                        lr=5e-4, p_zero_latent=0.0, key_weight=1.0, min_len=16)
         return cls(hidden=128, layers=2, heads=4, latent_dim=32, steps=4000, batch_size=16, lr=5e-4,
                    dropout=0.15, weight_decay=0.01, p_zero_latent=0.1, key_weight=4.0, min_len=8,
                    speeds=(0.7, 0.85, 1.0, 1.2, 1.4), val_clips=("dance_b", "getup_faceup", "spinkick"),
-                   input_noise=0.05, lambda_vel=1.0, p_dense=0.4, p_root_tilted=1.0)
+                   input_noise=0.0, lambda_vel=1.0, p_dense=0.8, max_dense_gap=30, p_root_tilted=1.0,
+                   residual_gate=True, lambda_residual=1.0, p_vel_track=0.5, p_hold=0.3, loop_frames=120)
 
     @classmethod
     def quick(cls, vae: bool = False) -> "MotionConfig":

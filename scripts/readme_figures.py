@@ -81,6 +81,12 @@ def rows(man: dict, bench: dict, para: dict) -> list[dict]:
          "values": {"x": ratio["generator_speedup_over_vposer_optimize"], "gen": res["text_to_pose_ms"],
                     "opt": res["vposer_optimize_ms"]},
          "source": BENCH},
+        {"what": "generator speed-up over VPoserOptimize through the original pipeline (torch renderer + image "
+                 "tower, run to convergence: {steps} steps; one text)",
+         "figure": "~{x:.0f}x ({gen:.1f} ms vs {opt:.1f} s)", "reproduce": f"`{BENCH_CMD}`",
+         "values": {"x": ratio["generator_speedup_over_vposer_optimize_pipeline"], "gen": res["text_to_pose_ms"],
+                    "opt": res["vposer_optimize_pipeline_ms"] / 1000, "steps": res["vposer_optimize_pipeline_steps"]},
+         "source": BENCH},
         {"what": "text -> {frames}-frame motion / Interpolation baseline",
          "figure": "{motion:.1f} ms / {interp:.1f} ms", "reproduce": f"`{BENCH_CMD}`",
          "values": {"frames": bench["settings"]["frames"], "motion": res["text_to_motion_ms"],

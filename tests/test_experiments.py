@@ -139,8 +139,9 @@ def test_realism_stats_on_known_motions():
 
 
 def test_completion_report_on_the_held_out_clips(tmp_path):
-    """Measured with the shipped lite motion model (metres, gaps 5/10/20/30): model 0.082/0.118/0.149/0.162,
-    interpolation 0.037/0.074/0.116/0.142 -- the model loses at every gap (notebook 04 says why)."""
+    """Measured with the shipped lite motion model (metres, gaps 5/10/20/30): model 0.051/0.084/0.117/0.137,
+    interpolation 0.037/0.074/0.116/0.142 -- the model loses up to 20 frames and wins by 4 % at 30, not the
+    15 % issue 10 asks (notebook 04 says why); its keys are exact (the gated residual)."""
     rep = ex.run_experiment("completion", out=tmp_path / "c.json", progress=False)
     rows = {r["gap"]: r for r in rep["rows"]}
     assert sorted(rows) == [5, 10, 20, 30]
@@ -175,8 +176,9 @@ def test_clip_root_speeds_say_the_data_never_holds_still():
 def test_root_motion_report_holds_stay_and_steps_walk(tmp_path):
     """Issue 10 §2 on the 28 held-out motion texts with the shipped models, 15 s each. Measured: all 16
     held poses keep their pelvis in place (max drift 0.00 m) and 8 of the 12 locomotion texts walk
-    (19-32 lead swaps, 3.0-7.6 m); the other 4 texts' generated poses are not steps, so they hold. Mean
-    foot skating 0.24 (holds) and 0.3-0.5 m/s (walks) against the mocap clips' 0.03-0.73."""
+    (19-32 lead swaps, 11-13 m); the other 4 texts' generated poses are not steps, so they hold. Mean
+    foot skating 0.14 m/s (holds) and 0.54 (the 12 locomotion texts; 0.49-0.90 the walks) against the
+    mocap clips' 0.03-0.73."""
     rep = ex.run_experiment("root-motion", out=tmp_path / "r.json", progress=False)
     s = rep["summary"]
     assert s["hold"]["n"] == 16 and s["locomotion"]["n"] == 12
