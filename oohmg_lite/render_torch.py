@@ -542,18 +542,17 @@ class TorchRenderer:
                           torch.stack([ra, L.expand_as(ra), rb, sn], -1), B.flatten(-2)], -1)
         return rows.reshape(-1, 26).T.contiguous()
 
-    def _fast_runs(self, geo, tab):
-        """The runs of candidate pixels of the fast mode, one per (pose, view, solid, image row): the
-        pixels whose centre lies within reach (``_FAST_REACH`` px) of the hull of the solid's projected end
-        spheres' discs (which bounds the solid's projection). That region is convex, so it is one run of
-        pixels on each row: found row by row in closed form, never pixel by pixel. Returns the runs in pose
-        order, as ``cover`` (``tab``'s first ``_COVER_ROWS`` rows of the run's solid, with the direction
-        through the row's pixel x = 0 in 1-3), the first pixel ``x0`` (float), the length ``W``, ``base``
-        (the first pixel's index into ``(N, K, S, S)``), the solid ``p`` (int32), ``nk`` (the pose and
-        view) and ``y`` (float); and ``starts``, the index of each pose's first run (and the number of
-        runs)."""
-        S, sol, dev = self.image_size, self.solids, tab.device
-        disc = geo["discs"]
+    def _fast_runs(self, disc, tab, a):
+        """The runs of candidate pixels of the fast mode, one per (pose, view, solid, image row), for the
+        poses from ``a`` on whose solids' discs are ``disc (N, K, P, 2, 3)`` (``_setup``): the pixels whose
+        centre lies within reach (``_FAST_REACH`` px) of the hull of the solid's projected end spheres'
+        discs (which bounds the solid's projection). That region is convex, so it is one run of pixels on
+        each row: found row by row in closed form, never pixel by pixel. Returns, per run, ``cover``
+        (``tab``'s first ``_COVER_ROWS`` rows of the run's solid, with the direction through the row's
+        pixel x = 0 in 1-3), the first pixel ``x0`` (float), the length ``W``, ``base`` (the first pixel's
+        index into these poses' ``(N, K, S, S)``), the solid ``p`` (int32), ``nk`` (the pose and view, of
+        all poses) and ``y`` (float)."""
+        S, dev = self.image_size, tab.device
         N, K, Pn = disc.shape[:3]
         ax, ay, ra, bx, by, rb = disc.reshape(-1, 6).T
         ra, rb = ra + _FAST_REACH, rb + _FAST_REACH
@@ -604,24 +603,24 @@ class TorchRenderer:
         inst, W = inst.index_select(0, keep), W.index_select(0, keep)
         x0, y = torch.stack([x0, yc]).index_select(1, keep).sub_(torch.tensor([[0.0], [0.5]], device=dev))
         nk = inst // Pn
+        p = (inst - nk * Pn).int()
+        inst += a * K * Pn
         cover = tab[:_COVER_ROWS].index_select(1, inst)
         cover[1:4] += y * cover[7:10]                                               # d at (0, y)
         base = nk * (S * S) + (y * S + x0).long()
-        starts = torch.bincount(nk // K, minlength=N).cumsum(0).tolist()
-        return (cover, x0, W, base, (inst - nk * Pn).int(), nk, y), [0] + starts
+        return cover, x0, W, base, p, nk + a * K, y
 
     def _fast(self, geo, out):
-        """Images of the fast mode, written into ``out (N, K, S, S, 3)`` uint8: ``_fast_runs`` for all the
-        poses, then ``_fast_cover`` for ``chunk`` poses at a time."""
+        """Images of the fast mode, written into ``out (N, K, S, S, 3)`` uint8: the table of all the poses,
+        then ``_fast_runs`` and ``_fast_cover`` for ``chunk`` poses at a time (so that their tensors stay
+        in the cache)."""
         tab = self._table(geo)
-        runs, starts = self._fast_runs(geo, tab)
         for a in range(0, len(out), self.chunk):
             b = min(a + self.chunk, len(out))
-            self._fast_cover(tab, runs[0], starts[a], [v[starts[a]:starts[b]] for v in runs[1:]], a, out[a:b])
+            self._fast_cover(tab, self._fast_runs(geo["discs"][a:b], tab, a), out[a:b])
 
-    def _fast_cover(self, tab, cover, r0, runs, a, out):
-        """Images ``out (N, K, S, S, 3)`` of poses ``a`` to ``a + N`` from their ``runs`` (``_fast_runs``,
-        but for ``cover``, whose columns are those of all poses' runs, and these poses' first is ``r0``).
+    def _fast_cover(self, tab, runs, out):
+        """Images ``out (N, K, S, S, 3)`` of some poses from their ``runs`` (``_fast_runs``).
         Each (pixel, solid) pair is judged from its pixel-centre ray: the signed distance from the ray's
         line to the solid, as the spheres along its axis see it, ``min_z |line - (0, 0, z)| - r(z)`` over
         ``z`` in ``[0, L]``, in closed form (the squared distance to the axis point is ``D^2 + A (z - z*)^2``,
@@ -633,13 +632,13 @@ class TorchRenderer:
         per sample: the depth in 2^-20 m above the solid's index, with bit 30 set where the sample is not
         covered. ``_fast_resolve`` then shades each pair that won a sample once, at the pixel centre."""
         S, K, N = self.image_size, len(self.azimuths), len(out)
-        x0, W, base, p, _, _ = runs
+        cover, x0, W, base, p, _, _ = runs
         start = W.cumsum(0) - W
         row = torch.repeat_interleave(W)                                            # each pair's run
         local = torch.arange(len(row), device=row.device)
         x = (x0 - start.to(x0)).index_select(0, row).add_(local.to(x0))
-        pix = (base - (start + a * K * S * S)).index_select(0, row).add_(local)
-        k, dx, dy, dz, Xx, Xy, Xz, Yx, Yy, Yz, ox, oy, oz, ra, L = cover.index_select(1, row + r0)
+        pix = (base - start).index_select(0, row).add_(local)
+        k, dx, dy, dz, Xx, Xy, Xz, Yx, Yy, Yz, ox, oy, oz, ra, L = cover.index_select(1, row)
         k2 = k * k
         dx += x * Xx
         dy += x * Xy
@@ -693,7 +692,7 @@ class TorchRenderer:
         pix, won, key, x = pix.index_select(0, w), won.index_select(0, w), key.index_select(0, w), x.index_select(0, w)
         p = p.index_select(0, w)
         row = row.index_select(0, w)
-        nk, y = runs[4].index_select(0, row), runs[5].index_select(0, row)
+        nk, y = runs[5].index_select(0, row), runs[6].index_select(0, row)
         colour = self._fast_colour(tab[_SHADE_ROW:].index_select(1, nk * self.solids.num + p), x, y, p,
                                    pix % (K * S * S), key)
         ids = torch.arange(len(w), dtype=torch.int32, device=pix.device)
@@ -702,7 +701,9 @@ class TorchRenderer:
         acc = torch.zeros_like(colour).index_add_(1, slot, colour.sub_(bg).mul_(won * (255 / Rn)))
         img = out.view(-1, S * S * 3)
         img.copy_(self._background_view.to(img.device).expand_as(img))
-        img.view(-1, 3).index_copy_(0, pix, acc.index_select(1, slot).add_(bg * 255).round_().T.to(torch.uint8).contiguous())
+        rgb, at = acc.index_select(1, slot).add_(bg * 255).round_().to(torch.uint8), pix * 3
+        for c in range(3):
+            img.view(-1).index_copy_(0, at + c, rgb[c])
 
     def _fast_colour(self, rows, x, y, p, kv, key):
         """Shading at the centres of pixels ``(x, y)`` (float) of solids ``p``, ``kv`` the view and pixel
