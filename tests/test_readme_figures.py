@@ -68,3 +68,15 @@ def test_readme_numbers_outside_the_table_are_not_stale():
     m = re.search(r"\(([\d.]+) m train vs ([\d.]+) m held-out error\)", text)
     assert m, "the README no longer quotes the motion VAE's errors"
     assert (float(m[1]), float(m[2])) == (round(vae["train_recon_m"], 2), round(vae["val_recon_m"], 2))
+
+
+def test_readme_motion_figures_are_the_shipped_results():
+    # The motion paragraph quotes the root-motion and completion runs shipped in assets/results.
+    text = " ".join((ROOT / "README.md").read_text().split(SECTION, 1)[1].split("\n## ", 1)[0].split())
+    root = json.loads(asset_path("results/root_motion_lite.json").read_text())["summary"]
+    comp = json.loads(asset_path("results/completion_lite.json").read_text())["rows"]
+    assert f"{root['hold']['passed']}/{root['hold']['n']} held poses stay" in text
+    assert f"{root['locomotion']['passed']}/{root['locomotion']['n']} locomotion texts walk" in text
+    assert (f"{root['hold']['foot_skating_m_s']:.2f} m/s (holds) and {root['locomotion']['foot_skating_m_s']:.2f} m/s"
+            in text)
+    assert " / ".join(f"{r['model_over_interpolation']:.2f}" for r in comp) + " at key gaps of 5 / 10 / 20 / 30" in text
