@@ -299,10 +299,11 @@ def _fresnel(vh):
     return f0 + (1 - f0) * (1 - vh.clamp(0.0, 1.0)) ** 5
 
 
-def _shade_parts(nx, ny, nz, view, rgb):
+def _shade_parts(nx, ny, nz, view, rgb_gamma):
     """``TorchRenderer._shade`` for the fast mode, the same arithmetic in fewer passes: the normal n (3
     tensors (M,), of any length), ``view (8, M)``: the unit directions to the camera v and to the light l,
-    ``1 / |l + v|`` and the Fresnel term (``TorchRenderer._view_light``), colours ``rgb (3, M)`` ->
+    ``1 / |l + v|`` and the Fresnel term (``TorchRenderer._view_light``), and the colours with gamma
+    applied, ``rgb ** (1 / 2.2) (3, M)`` (positive: the gamma of a product is the product of gammas) ->
     ``(3, M)``."""
     vx, vy, vz, lx, ly, lz, hs, F = view
     s = (nx * nx).addcmul_(ny, ny).addcmul_(nz, nz).clamp_(min=1e-24).rsqrt_()
@@ -319,7 +320,7 @@ def _shade_parts(nx, ny, nz, view, rgb):
     spec = G.mul_(D).mul_(F).div_((nl * nv).mul_(4).add_(0.001))
     light = (1 - F).mul_(0.96 / math.pi).add_(spec).mul_(nl).mul_(LIGHT_INTENSITY).add_(AMBIENT)
     # Gamma 2.2 as exp(log(x) / 2.2): several times faster than pow on CPU.
-    return (rgb * light).clamp_(min=1e-8).log_().mul_(1 / 2.2).exp_().clamp_(max=1.0)
+    return (rgb_gamma * light.clamp_(min=1e-8).log_().mul_(1 / 2.2).exp_()).clamp_(max=1.0)
 
 
 def _mesh_normal_parts(u, L, phis, p):
@@ -370,7 +371,7 @@ class TorchRenderer:
     def __init__(self, image_size: int = 64, body: Body | None = None, azimuths=AZIMUTHS,
                  elevation_deg: float = ELEVATION_DEG, distance: float = CAMERA_DISTANCE,
                  frame_height: float = FRAME_HEIGHT, center: bool = True, background=BACKGROUND,
-                 tint_left: bool = False, samples: int = 4, chunk: int = 16, sigma: float = 0.15,
+                 tint_left: bool = False, samples: int = 4, chunk: int = 8, sigma: float = 0.15,
                  gamma: float = 0.01):
         if not isinstance(image_size, (int, np.integer)) or not 8 <= image_size <= 4096:
             raise OohmgError(f"image_size must be an integer in [8, 4096], got {image_size!r}")
@@ -418,6 +419,7 @@ class TorchRenderer:
         if tint_left:
             rgb[self.solids.left] = torch.tensor(LEFT_TINT_RGB, dtype=torch.float32) / 255.0
         self._rgb = rgb
+        self._rgb_gamma = rgb.clamp(min=1e-8).pow(1 / 2.2).T.contiguous()           # (3, P), for _shade_parts
         # A view of the background alone, uint8, from which the fast mode's images start.
         self._background_view = (self.background * 255).round().to(torch.uint8).repeat(self.image_size ** 2)
         offs = torch.tensor(SAMPLES_4X if samples == 4 else ((0.5, 0.5),), dtype=torch.float32)
@@ -640,18 +642,16 @@ class TorchRenderer:
         pix = (base - start).index_select(0, row).add_(local)
         k, dx, dy, dz, Xx, Xy, Xz, Yx, Yy, Yz, ox, oy, oz, ra, L = cover.index_select(1, row)
         k2 = k * k
-        dx += x * Xx
-        dy += x * Xy
-        dz += x * Xz
-        od_xy = ox * dx + oy * dy
-        inv = (dx * dx + dy * dy + dz * dz).reciprocal_()
-        dzi = dz * inv
-        A = (1.0 - dz * dzi).clamp_(min=1e-12)
-        iA = A.reciprocal()
-        Bq = od_xy * dzi
-        BA = Bq * iA
-        D2 = (ox * ox + oy * oy - od_xy * od_xy * inv - Bq * BA).clamp_(min=_TINY)
-        zs = oz - BA
+        dx.addcmul_(x, Xx)
+        dy.addcmul_(x, Xy)
+        dz.addcmul_(x, Xz)
+        od_xy = (ox * dx).addcmul_(oy, dy)
+        dxy2 = (dx * dx).addcmul_(dy, dy)
+        inv = torch.addcmul(dxy2, dz, dz).reciprocal_()                       # 1 / |d|^2
+        A = (dxy2 * inv).clamp_(min=1e-12)                                    # sin^2 (line, axis)
+        odi = od_xy / dxy2.clamp_(min=1e-12)
+        D2 = (ox * ox).addcmul_(oy, oy).sub_(od_xy * odi).clamp_(min=_TINY)  # line to axis, squared
+        zs = torch.addcmul(oz, dz, odi, value=-1.0)                           # the axis' point nearest the line
         z = (D2 / (A * (A - k2)).clamp_(min=1e-12)).sqrt_().mul_(k).add_(zs).clamp_(min=0.0)
         z = torch.minimum(z, L)
         e = z - zs
@@ -726,7 +726,7 @@ class TorchRenderer:
         # In the camera's frame (left unnormalised): normals map from canonical to camera by B^T.
         n = [(b00 * nx).addcmul_(b10, ny).addcmul_(b20, nz), (b01 * nx).addcmul_(b11, ny).addcmul_(b21, nz),
              (b02 * nx).addcmul_(b12, ny).addcmul_(b22, nz)]
-        return _shade_parts(*n, self._view_light.to(ox).index_select(1, kv), self._rgb.T.to(ox).index_select(1, p))
+        return _shade_parts(*n, self._view_light.to(ox).index_select(1, kv), self._rgb_gamma.to(ox).index_select(1, p))
 
     def _surface_colour(self, geo, u, n_, k_, p, dcam):
         """Colour of canonical points ``u (M, 3)`` on (or next to) solids ``p`` seen along camera rays
