@@ -552,8 +552,9 @@ class TorchRenderer:
         each row: found row by row in closed form, never pixel by pixel. Returns, per run, ``cover``
         (``tab``'s first ``_COVER_ROWS`` rows of the run's solid, with the direction through the row's
         pixel x = 0 in 1-3), the first pixel ``x0`` (float), the length ``W``, ``base`` (the first pixel's
-        index into these poses' ``(N, K, S, S)``), the solid ``p`` (int32), ``nk`` (the pose and view, of
-        all poses) and ``y`` (float)."""
+        index into these poses' ``(N, K, S, S)``), the solid ``p`` (int32), ``inst`` (the pose, view and
+        solid, into all poses' ``(N, K, P)``), ``y`` (float) and ``ky``, the index of the row's pixel x = 0
+        into ``(K, S, S)`` (float)."""
         S, dev = self.image_size, tab.device
         N, K, Pn = disc.shape[:3]
         ax, ay, ra, bx, by, rb = disc.reshape(-1, 6).T
@@ -610,7 +611,8 @@ class TorchRenderer:
         cover = tab[:_COVER_ROWS].index_select(1, inst)
         cover[1:4] += y * cover[7:10]                                               # d at (0, y)
         base = nk * (S * S) + (y * S + x0).long()
-        return cover, x0, W, base, p, nk + a * K, y
+        ky = (nk % K).to(y).mul_(S * S).add_(y * S)
+        return cover, x0, W, base, p, inst, y, ky
 
     def _fast(self, geo, out):
         """Images of the fast mode, written into ``out (N, K, S, S, 3)`` uint8: the table of all the poses,
@@ -634,7 +636,7 @@ class TorchRenderer:
         per sample: the depth in 2^-20 m above the solid's index, with bit 30 set where the sample is not
         covered. ``_fast_resolve`` then shades each pair that won a sample once, at the pixel centre."""
         S, K, N = self.image_size, len(self.azimuths), len(out)
-        cover, x0, W, base, p, _, _ = runs
+        cover, x0, W, base, p = runs[:5]
         start = W.cumsum(0) - W
         row = torch.repeat_interleave(W)                                            # each pair's run
         local = torch.arange(len(row), device=row.device)
@@ -692,9 +694,8 @@ class TorchRenderer:
         pix, won, key, x = pix.index_select(0, w), won.index_select(0, w), key.index_select(0, w), x.index_select(0, w)
         p = p.index_select(0, w)
         row = row.index_select(0, w)
-        nk, y = runs[5].index_select(0, row), runs[6].index_select(0, row)
-        colour = self._fast_colour(tab[_SHADE_ROW:].index_select(1, nk * self.solids.num + p), x, y, p,
-                                   pix % (K * S * S), key)
+        inst, y, ky = (v.index_select(0, row) for v in runs[5:])
+        colour = self._fast_colour(tab[_SHADE_ROW:].index_select(1, inst), x, y, p, ky.add_(x).long(), key)
         ids = torch.arange(len(w), dtype=torch.int32, device=pix.device)
         slot = keys[0].index_copy_(0, pix, ids).index_select(0, pix).long()        # one winner per pixel
         bg = self.background.to(colour)[:, None]
