@@ -243,7 +243,8 @@ def _motion_pose(m) -> torch.Tensor:
 def motion_in_distrib(motions, motion_vae, reduction: str = "mean"):
     """The paper's **In-distrib.** for motions: "reconstruction loss of a pretrained motion VAE [...] similar
     to the architecture of ACTOR without condition input" (``motion.MotionVAE.reconstruction_error``: mean
-    per-joint position error in metres, trajectory included).
+    per-joint position error in metres, without the integrated path: pose, root tilt and height count,
+    where the pelvis travels does not).
 
     motions: a list of ``(pose (T, 24, 3), trans (T, 3))`` pairs, or ``(N, T, 136)`` motion features.
     A motion longer than the VAE's window is cut into equal consecutive chunks (features computed on the
