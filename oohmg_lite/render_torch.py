@@ -11,10 +11,9 @@ are on:
 1. pose the solids (``skeleton.forward_kinematics``) and frame each pose exactly as ``render.Renderer``
    does (the mesh's bounding-box centre on the look-at point, the camera pulled back only when a pose
    would leave the frame);
-2. cull: each solid (long ones cut into pieces) is bounded by the projection of its end spheres; the
-   pixels whose centre lies near a piece's projected outline form one run per image row, found in closed
-   form (``_fast_pairs``), so that the flattened list of (pose, view, solid, pixel) pairs is made row by
-   row, each pair about once;
+2. cull: each solid's projection is bounded by the hull of its end spheres' projected discs; the pixels
+   whose centre lies near that hull form one run per image row, found in closed form (``_fast_runs``), so
+   that the flattened list of (pose, view, solid, pixel) pairs is made row by row, each pair once;
 3. cover: for each pair, the exact signed distance from the pixel centre's ray to the solid (closed form,
    in the solid's canonical frame) and its gradient across the pixel give the distance at each of the 4
    samples of OpenGL's 4x multisampling, which pyrender uses (to first order: exact on straight edges, a
@@ -25,17 +24,19 @@ are on:
 5. resolve as OpenGL does: each sample takes its solid's shading at the pixel centre (the exact entry of
    the centre ray), with pyrender's own shading (the metallic-roughness BRDF of its ``mesh.frag``, same
    light, ambient term, vertex colour and gamma; the mesh's interpolated vertex normals,
-   ``_ring_normals``), the background where no solid covers it; a pixel is the mean of its 4 samples.
+   ``_ring_normals``), the background where no solid covers it; a pixel is the mean of its 4 samples. So
+   each pair that won a sample is shaded once and weighted by the samples it won.
 
 What remains different from pyrender is the mesh's faceting: its limbs are 10-sided (the solids take the
 polygon's width across each line of sight) and its edges fall on other pixels by a fraction of a sample.
 Measured on 106 varied poses (``tests/test_render_torch.py``): silhouette IoU min 0.985 / mean 0.991; the
 mini teacher's features, cosine min 0.992 / mean 0.998 (all >= 0.98). Speed on one CPU thread, 256 poses,
-5 views at 64 px: ~450 poses/s of CPU time; 7-10x
-pyrender's wall-clock rate side by side on a shared, loaded 2-core machine (the pipeline with the mini
-image tower 6x). The work is ~7k (pixel, solid) pairs per pose at ~100 tensor
-operations each, and ~2.3k shaded pixels; ``torch.where`` and advanced indexing are avoided in the fast
-path (both are several times slower than arithmetic and ``index_select`` on CPU).
+5 views at 64 px: ~800-900 poses/s on a shared 2-core machine, 15-20x pyrender's rate side by side. The
+work is ~5k (pixel, solid) pairs per pose at ~60 tensor operations each and ~2.2k shaded pairs at ~130;
+the poses are posed, framed and tabulated 256 at a time, the pixel work done 8 poses at a time so that its
+tensors stay in the cache. The fast path avoids what is slow on CPU next to arithmetic: ``torch.where``,
+comparisons, advanced indexing and ``take`` (``index_select`` instead), ``pow`` (``exp`` of ``log``) and
+the square root of 0 (arguments are clamped to 1e-30).
 
 ``differentiable=True`` renders soft float images with gradients w.r.t. the pose, also at the silhouette:
 each solid covers the pixel centre's ray with ``sigmoid(signed distance / sigma)`` (ray to the solid, in
@@ -65,8 +66,8 @@ _LIMB_CAP = inspect.signature(body_module._limb).parameters["cap"].default
 _SOLID_BITS = 5  # solid index in the low bits of a fast z-buffer key (32 solids at most)
 _COVER_ROWS, _SHADE_ROW = 15, 10  # the rows of the fast mode's table (TorchRenderer._table) that its
 #                                   coverage needs (the first ones) and its shading (from _SHADE_ROW on)
-_FAST_BATCH = 256  # poses that the fast mode poses, frames and culls at once (then renders chunk by chunk)
-_FAST_REACH = 0.5  # px beyond a piece's disc that a pixel centre may lie and a sample (0.4 px off) be covered
+_FAST_BATCH = 256  # poses that the fast mode poses, frames and tabulates at once (then culls and renders by chunk)
+_FAST_REACH = 0.5  # px beyond a solid's discs that a pixel centre may lie and a sample (0.4 px off) be covered
 _FAST_MISS = 1 << 30                 # fast z-buffer: flag of a sample that its solid does not cover
 _FAST_EMPTY = torch.iinfo(torch.int32).max
 _TINY = 1e-30  # what the fast mode clamps a square root's argument to, not 0: sqrt(0) takes a slow path on CPU

@@ -86,6 +86,20 @@ def test_fast_helpers_match_the_exact_ones():
     assert torch.allclose(_profile_tau_fast(rho, z, L), _profile_tau(rho, z, L), atol=1e-6)
 
 
+def test_fast_ellipsoid_normals_are_exact():
+    """The fast mode takes an ellipsoid's normal from its profile too (its rings are the unit sphere's): that
+    is the point's own direction, the exact normal."""
+    from oohmg_lite.render_torch import Solids, _mesh_normal_parts
+    sol = Solids()
+    ellipsoids = (sol.L == 0).nonzero().squeeze(1)
+    assert len(ellipsoids) == 2
+    g = torch.Generator().manual_seed(0)
+    u = torch.nn.functional.normalize(torch.randn(5000, 3, generator=g), dim=-1)
+    p = ellipsoids[torch.randint(len(ellipsoids), (len(u),), generator=g)]
+    n = torch.stack(_mesh_normal_parts(list(u.T), sol.L[p], sol.profile[:, 1].contiguous(), p), -1)
+    assert torch.allclose(torch.nn.functional.normalize(n, dim=-1), u, atol=1e-5)
+
+
 def test_original_pipeline_switch(poses):
     teacher = load_teacher("mini")
     few = poses[::25]
@@ -108,6 +122,8 @@ def test_shapes_batches_and_determinism(poses, tr):
 
     assert same(batch[3], one)                               # a pose's image does not depend on its batch
     assert same(TorchRenderer(S, chunk=3).render(poses[:20]), batch)
+    many = poses.repeat(3, 1, 1)[:260]                       # across the fast mode's batches of 256 poses
+    assert same(tr.render(many)[256:], tr.render(many[256:]))
     assert torch.equal(tr.render(poses[:20].numpy()), batch)
     assert torch.equal(tr.render(poses[:20]), batch)         # deterministic
     big = TorchRenderer(224).render(poses[:2])
