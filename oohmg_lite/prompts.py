@@ -71,7 +71,10 @@ class PosePrompt:
             k.pose = _as_pose(k.pose, f"keys[{f}].pose")
         self.keys = dict(sorted(self.keys.items()))
         if self.root_velocity is not None:
-            v = torch.as_tensor(self.root_velocity, dtype=torch.float32)
+            try:
+                v = torch.as_tensor(self.root_velocity, dtype=torch.float32)
+            except (TypeError, ValueError, RuntimeError):
+                v = torch.full((0,), float("nan"))
             if v.shape != (self.length, 3) or not torch.isfinite(v).all():
                 raise OohmgError(f"root_velocity must be a finite ({self.length}, 3) tensor (sideways and forward "
                                  f"speed in m/s, turning in rad/s, per frame), got shape {tuple(v.shape)}")

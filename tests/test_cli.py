@@ -57,6 +57,16 @@ def test_render_writes_five_views(tmp_path):
         assert (view.min(-1) < 200).mean() > 0.03 and (view[0] == 255).all()
 
 
+def test_motion_root_path_on_the_command_line():
+    """15 s of a held pose: the pelvis stays with the root path (the default) and wanders without it."""
+    drift = {}
+    for flag in ((), ("--no-root-path",)):
+        (o,) = _lines(run("motion", "a person squatting down low", "--frames", "301", "--jsonl", *flag))
+        pelvis = np.array(o["joints"])[:, 0, [0, 2]]
+        drift[flag] = float(np.linalg.norm(pelvis - pelvis[0], axis=-1).max())
+    assert drift[()] < 0.05 and drift[("--no-root-path",)] > 0.5, drift
+
+
 @pytest.mark.parametrize("args,needles", [
     (("clip", "moonwalk"), ["moonwalk", "walk", "backflip"]),
     (("render", "--clip", "moonwalk", "--out", "X"), ["moonwalk", "known clips"]),

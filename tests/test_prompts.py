@@ -183,3 +183,7 @@ def test_given_poses_keep_their_keys_and_a_path_can_be_given():
         with_root_path(p, torch.zeros(49, 3))
     with pytest.raises(OohmgError, match="root_velocity must be a finite"):
         with_root_path(p, torch.full((50, 3), float("nan")))
+    with pytest.raises(OohmgError, match="root_velocity must be a finite"):
+        with_root_path(p, "fast")
+    with pytest.raises(OohmgError, match="with_root_path takes a PosePrompt"):
+        with_root_path("a prompt")
