@@ -263,24 +263,25 @@ def _cone_entry_fast(o, d, dd, ra, rb, L, s):
     misses the solid gets a parameter of order 1e9 x its miss or more, not ``inf``."""
     (ox, oy, oz), (dx, dy, dz) = o, d
     big = 1e9
-    oxy = ox * ox + oy * oy
-    od_xy = ox * dx + oy * dy
-    od = od_xy + oz * dz
-    idd = dd.reciprocal()
+    oxy = (ox * ox).addcmul_(oy, oy)
+    od_xy = (ox * dx).addcmul_(oy, dy)
+    od = torch.addcmul(od_xy, oz, dz)
+    nidd = dd.reciprocal().neg_()
 
     def sphere(odc, c):
-        h = odc * odc - dd * c
-        return (odc + h.clamp(min=_TINY).sqrt_()).mul_(idd).neg_().add_((-h).clamp_(min=0).mul_(big))
+        h = (odc * odc).addcmul_(dd, c, value=-1.0)
+        return h.clamp(min=_TINY).sqrt_().add_(odc).mul_(nidd).add_(h.mul_(-big).clamp_(min=0))
 
-    t = torch.minimum(sphere(od, oxy + oz * oz - ra * ra), sphere(od - L * dz, oxy + (oz - L) ** 2 - rb * rb))
+    t = torch.minimum(sphere(od, (oz * oz).add_(oxy).sub_(ra * ra)),
+                      sphere(torch.addcmul(od, L, dz, value=-1.0), (oz - L).square_().add_(oxy).sub_(rb * rb)))
     c2 = 1.0 - s * s
     q = ra - s * oz
-    a = c2 * dd - dz * dz
-    b = c2 * od_xy + (s * q) * dz
-    h = b * b - a * (c2 * oxy - q * q)
-    tc = -(b + h.clamp(min=_TINY).sqrt()) / a
-    z = oz + tc * dz
-    pen = (-h).clamp_(min=0) + (ra * s - z).clamp_(min=0) + (z - L - rb * s).clamp_(min=0)
+    a = (c2 * dd).addcmul_(dz, dz, value=-1.0)
+    b = (c2 * od_xy).addcmul_(s * q, dz)
+    h = (b * b).addcmul_(a, (c2 * oxy).addcmul_(q, q, value=-1.0), value=-1.0)
+    tc = h.clamp(min=_TINY).sqrt_().add_(b).div_(a).neg_()          # the nearer root
+    z = torch.addcmul(oz, tc, dz)
+    pen = h.neg_().clamp_(min=0).add_((ra * s - z).clamp_(min=0)).add_(z.sub_(L).sub_(rb * s).clamp_(min=0))
     return torch.minimum(t, tc.add_(pen.mul_(big)))
 
 
@@ -664,7 +665,9 @@ class TorchRenderer:
         ts = ((oz - z) * dz).add_(od_xy).mul_(inv).neg_()                     # the line's point nearest c(z)
         wx, wy, wz = ox.addcmul_(ts, dx), oy.addcmul_(ts, dy), oz.addcmul_(ts, dz).sub_(z)
         g = ts / dist.clamp(min=1e-12)
-        grad = torch.stack([(wx * Xx).addcmul_(wy, Xy).addcmul_(wz, Xz), (wx * Yx).addcmul_(wy, Yy).addcmul_(wz, Yz)])
+        grad = torch.empty(2, len(g), dtype=g.dtype, device=g.device)
+        torch.mul(wx, Xx, out=grad[0]).addcmul_(wy, Xy).addcmul_(wz, Xz)
+        torch.mul(wx, Yx, out=grad[1]).addcmul_(wy, Yy).addcmul_(wz, Yz)
         grad *= g
         depth = ts - (r * r - dist2).mul_(inv).clamp_(min=_TINY).sqrt_()
         gap = dist.sub_(r)
