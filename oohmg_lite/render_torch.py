@@ -31,7 +31,7 @@ What remains different from pyrender is the mesh's faceting: its limbs are 10-si
 polygon's width across each line of sight) and its edges fall on other pixels by a fraction of a sample.
 Measured on 106 varied poses (``tests/test_render_torch.py``): silhouette IoU min 0.985 / mean 0.991; the
 mini teacher's features, cosine min 0.992 / mean 0.998 (all >= 0.98). Speed on one CPU thread, 256 poses,
-5 views at 64 px: ~800-900 poses/s on a shared 2-core machine, 15-20x pyrender's rate side by side. The
+5 views at 64 px: ~800-950 poses/s on a shared 2-core machine, 18-22x pyrender's rate in the bench. The
 work is ~5k (pixel, solid) pairs per pose at ~60 tensor operations each and ~2.2k shaded pairs at ~130;
 the poses are posed, framed and tabulated 256 at a time, the pixel work done 8 poses at a time so that its
 tensors stay in the cache. The fast path avoids what is slow on CPU next to arithmetic: ``torch.where``,
