@@ -530,18 +530,11 @@ WALK_MIN_TRAVEL_M = 3.0      # ... and travels this far
 def load_motion_prompts(path=MOTION_PROMPTS) -> list[dict]:
     """The held-out motion texts: JSON lines ``{"text", "kind"}``, kind ``"hold"`` (a pose to hold) or
     ``"locomotion"`` (walk, run, stroll, march, jog, ...), written by hand without the captioner in view."""
-    from ..assets import asset_path, read_manifest
-    p = asset_path(path) if str(path) in read_manifest()["files"] else Path(path)
-    rows = []
-    for n, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1):
-        if line.strip():
-            try:
-                r = json.loads(line)
-                rows.append({"text": str(r["text"]), "kind": str(r["kind"])})
-            except (json.JSONDecodeError, KeyError, TypeError):
-                raise OohmgError(f"{p}:{n} is not a JSON object with 'text' and 'kind'") from None
-            if rows[-1]["kind"] not in ("hold", "locomotion"):
-                raise OohmgError(f"{p}:{n}: kind must be 'hold' or 'locomotion', got {rows[-1]['kind']!r}")
+    from .retrieval import read_text_rows
+    rows = read_text_rows(path, ("text", "kind"), "motion prompt file")
+    for n, r in enumerate(rows, 1):
+        if r["kind"] not in ("hold", "locomotion"):
+            raise OohmgError(f"{path}, row {n}: kind must be 'hold' or 'locomotion', got {r['kind']!r}")
     return rows
 
 

@@ -159,24 +159,31 @@ def concept_hits(teacher, bank, texts: list[str], expected: list[str]) -> list[d
             for t, c, i, s, sh in zip(texts, expected, idx[:, 0].tolist(), scores[:, 0].tolist(), shown)]
 
 
-def load_paraphrases(path=PARAPHRASES) -> list[dict]:
-    """The hand-written paraphrases: a JSON-lines file of ``{"text": ..., "concept": ...}``; ``path`` is the
-    shipped asset's name (``PARAPHRASES``, hash-checked) or any file of that form."""
+def read_text_rows(path, fields: tuple[str, ...], what: str) -> list[dict]:
+    """A hand-written JSON-lines file of ``{field: str, ...}`` objects -> their rows (those ``fields`` only,
+    as strings; blank lines skipped). ``path`` is a shipped asset's name (hash-checked) or any file;
+    ``what`` names the file in errors. A missing, empty or malformed file is one ``OohmgError``."""
     p = asset_path(path) if str(path) in read_manifest()["files"] else Path(path)
     if not p.is_file():
-        raise OohmgError(f"paraphrase file {p} does not exist")
+        raise OohmgError(f"{what} {p} does not exist")
     rows = []
     for n, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1):
         if not line.strip():
             continue
         try:
             row = json.loads(line)
-            rows.append({"text": str(row["text"]), "concept": str(row["concept"])})
+            rows.append({f: str(row[f]) for f in fields})
         except (json.JSONDecodeError, KeyError, TypeError):
-            raise OohmgError(f"{p}:{n} is not a JSON object with 'text' and 'concept'") from None
+            raise OohmgError(f"{p}:{n} is not a JSON object with " + " and ".join(map(repr, fields))) from None
     if not rows:
-        raise OohmgError(f"paraphrase file {p} holds no rows")
+        raise OohmgError(f"{what} {p} holds no rows")
     return rows
+
+
+def load_paraphrases(path=PARAPHRASES) -> list[dict]:
+    """The hand-written paraphrases: a JSON-lines file of ``{"text": ..., "concept": ...}``; ``path`` is the
+    shipped asset's name (``PARAPHRASES``, hash-checked) or any file of that form."""
+    return read_text_rows(path, ("text", "concept"), "paraphrase file")
 
 
 def paraphrase_accuracy(teacher, bank, path=PARAPHRASES) -> list[dict]:
