@@ -26,8 +26,8 @@ from . import data, train
 from .assets import register_asset
 from .errors import OohmgError
 from .motion import LICENCE, MADE_BY, VAE_MADE_BY, MaskedMotionModel, MotionConfig, MotionVAE
-from .motion_features import (FPS, NUM_FEATURES, ROOT, VEL, YAW_VEL, body_error, frame_mask_to_features,
-                              lerp_feature_keys, to_features)
+from .motion_features import (FPS, NUM_FEATURES, ROOT, VEL, YAW_VEL, body_error, feature_joints,
+                              frame_mask_to_features, lerp_feature_keys, to_features)
 from .rotations import rotation_6d_to_matrix
 from .skeleton import forward_kinematics
 
@@ -93,7 +93,6 @@ def _looped(f: torch.Tensor, frames: int) -> torch.Tensor:
 def _holdable(s: torch.Tensor) -> torch.Tensor:
     """``(T,)`` bool: frames a person could hold still -- standing on the floor (lowest joint within
     ``HOLD_FOOT_M`` of it) and slow (root under ``HOLD_SPEED_M_S``), not mid-air or mid-stride."""
-    from .motion_features import feature_joints
     low = feature_joints(s, trajectory=False)[..., 1].amin(-1)
     return (low < HOLD_FOOT_M) & (s[:, VEL].norm(dim=-1) < HOLD_SPEED_M_S)
 

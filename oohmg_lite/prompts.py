@@ -21,7 +21,10 @@ import torch
 
 from .errors import OohmgError
 from .motion_features import FPS
-from .skeleton import NUM_BODY_JOINTS, NUM_JOINTS, full_pose
+from .posecodes import CONCEPTS, concept_matrix
+from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, slerp_matrix
+from .skeleton import (FEET, JOINT_INDEX, NUM_BODY_JOINTS, NUM_JOINTS, forward_kinematics, full_pose, mirror_pose,
+                       root_relative_joints)
 from .texts import check_texts
 
 PosesOfTexts = Callable[[list], torch.Tensor]  # what a prompt calls "generator": list[str] -> (N, 24, 3) poses
@@ -238,8 +241,6 @@ PLANTED_M, LIFTED_M = 0.05, 0.08    # a foot on the floor / lifted off it (heigh
 def is_step(poses: torch.Tensor) -> torch.Tensor:
     """``(K, 24, 3)`` poses -> ``(K,)`` bool: the pose is a step (``posecodes``' "stride": one foot forward,
     one back, both low, the body upright -- as in walking; a lunge is not one)."""
-    from .posecodes import CONCEPTS, concept_matrix
-    from .skeleton import forward_kinematics
     return torch.as_tensor(concept_matrix(forward_kinematics(poses.float()))[:, CONCEPTS.index("stride")])
 
 
@@ -251,16 +252,15 @@ def _mocap() -> dict:
     if not _MOCAP:
         from . import data
         from .motion_features import VEL, to_features
-        from .skeleton import forward_kinematics, root_relative_joints
         speeds, passing = [], {0: [], 1: []}
         for c in data.load_clips():
             for cc in (c, data.mirror_clip(c)):
                 r = data.resample(cc, FPS)
                 speed = to_features(r.pose, r.trans, FPS)[:, VEL].norm(dim=-1)
                 speeds.append(speed[is_step(r.pose)])
-                height = forward_kinematics(r.pose, r.trans)[:, [10, 11], 1]
+                height = forward_kinematics(r.pose, r.trans)[:, list(FEET), 1]
                 rel = root_relative_joints(r.pose)
-                beside = (rel[:, 10, 2] - rel[:, 11, 2]).abs() < 0.15
+                beside = (rel[:, FEET[0], 2] - rel[:, FEET[1], 2]).abs() < 0.15
                 for sw in (0, 1):
                     ok = (height[:, sw] > LIFTED_M) & (height[:, 1 - sw] < PLANTED_M) & beside & (speed > 0.5)
                     passing[sw].append(r.pose[ok])
@@ -277,7 +277,6 @@ def step_speed() -> float:
 def step_frames(pose: torch.Tensor, fps: float = FPS) -> int:
     """Frames from one step to the next for a step ``pose``: the time its step length (how far apart the
     ankles are, front to back) takes at ``step_speed()``, 6 to 30 frames at 20 fps."""
-    from .skeleton import JOINT_INDEX, root_relative_joints
     j = root_relative_joints(pose.float()[None])[0]
     length = float((j[JOINT_INDEX["left_ankle"], 2] - j[JOINT_INDEX["right_ankle"], 2]).abs())
     return int(min(1.5 * fps, max(0.3 * fps, round(fps * length / step_speed()))))
@@ -287,8 +286,6 @@ def passing_pose(step: torch.Tensor, next_step: torch.Tensor) -> torch.Tensor:
     """The middle of the step from ``step`` to ``next_step`` (both ``(24, 3)``): halfway between them (every
     joint slerped), with the legs of the nearest mocap passing pose whose swinging foot is the one that
     goes from behind to in front -- so the foot leaves the floor instead of sliding along it."""
-    from .rotations import axis_angle_to_matrix, matrix_to_axis_angle, slerp_matrix
-    from .skeleton import JOINT_INDEX, root_relative_joints
     mid = matrix_to_axis_angle(slerp_matrix(axis_angle_to_matrix(step), axis_angle_to_matrix(next_step),
                                             torch.full((NUM_JOINTS, 1), 0.5)))
     j = root_relative_joints(step[None])[0]
@@ -319,7 +316,6 @@ def with_root_path(prompt: PosePrompt, velocity: torch.Tensor | None = None) -> 
         return PosePrompt(prompt.length, dict(prompt.keys), prompt.fps, velocity)
     if not prompt.keys:
         raise OohmgError("with_root_path needs a prompt with at least one key")
-    from .skeleton import mirror_pose
     T = prompt.length
     frames, ks = list(prompt.keys), list(prompt.keys.values())
     # Only a text's pose walks: the text-to-pose generator gives one pose for "walking", while poses a user

@@ -24,6 +24,7 @@ BODY_JOINTS = list(range(1, 22))
 NUM_BODY_JOINTS = 21
 BODY_SLICE = slice(1, 1 + NUM_BODY_JOINTS)  # pose[..., BODY_SLICE, :]: the body joints
 JOINT_INDEX = {n: i for i, n in enumerate(JOINT_NAMES)}
+FEET = (JOINT_INDEX["left_foot"], JOINT_INDEX["right_foot"])  # the balls of the feet: what touches the floor
 
 # Left <-> right partner of each joint (itself for the spine), for mirroring.
 MIRROR = [JOINT_INDEX[n.replace("left_", "@").replace("right_", "left_").replace("@", "right_")]

@@ -42,9 +42,9 @@ import torch
 
 from .errors import OohmgError
 from .motion import complete_long
-from .motion_features import FPS, VEL, YAW_VEL, from_features, keys_to_features
+from .motion_features import FPS, VEL, YAW_VEL, feature_joints, from_features, keys_to_features
 from .prompts import Key, PosePrompt, PosesOfTexts, from_keys, kp_frames, with_initial_pose, with_root_path
-from .skeleton import check_poses, forward_kinematics, root_relative_joints
+from .skeleton import FEET, check_poses, forward_kinematics, root_relative_joints
 from .texts import check_texts
 
 MAX_SECONDS = 60.0  # longest motion; past one window (3 s) it is made window by window (motion.complete_long)
@@ -192,11 +192,10 @@ def plant_feet(feats: torch.Tensor, path: torch.Tensor, fps: float = FPS) -> tor
     pelvis's horizontal velocity there becomes minus that foot's (the ball of the foot, in the body's
     heading frame, the turn between the two frames included). Turning and the still frames are left as
     they are."""
-    from .motion_features import feature_joints
     moving = path[:, :2].norm(dim=-1) > 0
     if not bool(moving.any()):
         return feats
-    feet = feature_joints(feats, fps, trajectory=False)[:, [10, 11]]   # pelvis over the origin, heading 0
+    feet = feature_joints(feats, fps, trajectory=False)[:, list(FEET)]  # pelvis over the origin, heading 0
     a, b = feet[:-1], feet[1:]
     # the next frame's feet in this frame's heading (the body turns by the yaw velocity in between)
     psi = feats[:-1, YAW_VEL, None] / fps

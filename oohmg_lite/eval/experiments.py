@@ -41,6 +41,7 @@ import torch
 from ..assets import atomic_write
 from ..errors import OohmgError
 from ..motion_features import FPS
+from ..skeleton import FEET
 
 EXPERIMENTS = ("lambda", "text-vs-random", "score-vs-tpa", "methods", "completion", "paraphrases", "root-motion")
 
@@ -408,7 +409,6 @@ def methods_table(texts: list[str] | None = None, generator=None, config=None, s
 # Printing and the CLI's long version
 
 # ------------------------------------------------------------------------------------ motion completion
-FEET = (10, 11)              # SMPL's left_foot, right_foot (the balls of the feet)
 CONTACT_HEIGHT_M = 0.05      # a foot is on the floor below this height (mocap's feet rest at 0.00-0.03 m)
 
 
