@@ -41,7 +41,7 @@ import torch
 from ..assets import atomic_write
 from ..errors import OohmgError
 from ..motion_features import FPS
-from ..skeleton import FEET
+from ..skeleton import FEET, JOINT_INDEX, forward_kinematics
 
 EXPERIMENTS = ("lambda", "text-vs-random", "score-vs-tpa", "methods", "completion", "paraphrases", "root-motion")
 
@@ -210,7 +210,6 @@ def evaluate_poses(poses: torch.Tensor, text_feats: torch.Tensor, teacher=None, 
     """
     from . import metrics
     from ..captions import concepts as pose_concepts
-    from ..skeleton import forward_kinematics
 
     if teacher is None:
         from ..teacher import load_teacher
@@ -541,7 +540,6 @@ def load_motion_prompts(path=MOTION_PROMPTS) -> list[dict]:
 def lead_swaps(joints: torch.Tensor, margin: float = 0.03) -> int:
     """How often the feet swap which one is ahead (by more than ``margin`` m) along the pelvis's travel:
     ``(T, 24, 3)`` world joints -> a count. A walk swaps about twice a second; a glide or a hold, hardly."""
-    from ..skeleton import JOINT_INDEX
     ahead = joints[-1, 0, [0, 2]] - joints[0, 0, [0, 2]]
     ahead = ahead / ahead.norm().clamp_min(1e-6)
     lead = (joints[:, JOINT_INDEX["left_ankle"], [0, 2]] - joints[:, JOINT_INDEX["right_ankle"], [0, 2]]) @ ahead
@@ -566,11 +564,10 @@ def root_motion_report(model=None, generator=None, seconds: float = 15.0, root_p
     their 95 % Wilson intervals."""
     from .. import data
     from ..motion import load_motion_model
-    from ..motion_features import FPS as fps
-    from ..skeleton import forward_kinematics
     from ..text2motion import text_to_motion
     from .heldout import wilson
     model = model or load_motion_model()
+    fps = model.config.fps
     rows = load_motion_prompts()
     T = int(round(seconds * fps)) + 1
     motions = text_to_motion([r["text"] for r in rows], T=T, generator=generator, model=model, root_path=root_path)
