@@ -262,12 +262,11 @@ def cmd_motion(a) -> None:
         jobs = [{"keys": [{"frame": f, "text": t} for f, t in keys]}]
     else:
         jobs = [{"text": t} for t in _read_texts(a)]
-    if a.method != "oohmg" and a.seed is not None:
-        raise OohmgError(f"--seed works with --method oohmg only: {a.method} has no latent to sample")
-    if a.method != "oohmg" and a.no_initial_pose:
-        raise OohmgError(f"--no-initial-pose works with --method oohmg only: {a.method} never adds an initial pose")
-    if a.method != "oohmg" and a.no_root_path:
-        raise OohmgError(f"--no-root-path works with --method oohmg only: {a.method} has no root path to leave out")
+    for flag, given, why in (("--seed", a.seed is not None, "has no latent to sample"),
+                             ("--no-initial-pose", a.no_initial_pose, "never adds an initial pose"),
+                             ("--no-root-path", a.no_root_path, "has no root path to leave out")):
+        if a.method != "oohmg" and given:
+            raise OohmgError(f"{flag} works with --method oohmg only: {a.method} {why}")
     outputs = _motion_outputs(a, len(jobs))
     torch.manual_seed(0)
     if a.method == "oohmg":
