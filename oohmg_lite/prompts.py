@@ -107,11 +107,17 @@ class PosePrompt:
         return out
 
     def __repr__(self) -> str:
-        # One dot per ~4 masked frames, so that the spacing of the keys reads at a glance.
+        # One dot per ~4 masked frames, so that the spacing of the keys reads at a glance; a long prompt
+        # (a walk has a key every half step) shows its first and last keys and counts the rest.
         parts, prev = [], -1
-        for f, k in self.keys.items():
+        items = list(self.keys.items())
+        for i, (f, k) in enumerate(items):
             gap = f - prev - 1
-            parts.append("." * -(-gap // 4) + f"[{k.label}@{f}]")
+            if len(items) > _REPR_KEYS and _REPR_KEYS // 2 <= i < len(items) - _REPR_KEYS // 2:
+                if i == _REPR_KEYS // 2:
+                    parts.append(f"...({len(items) - 2 * (_REPR_KEYS // 2)} more keys)...")
+            else:
+                parts.append("." * -(-gap // 4) + f"[{k.label}@{f}]")
             prev = f
         parts.append("." * -(-(self.length - prev - 1) // 4))
         path = ""
@@ -120,6 +126,8 @@ class PosePrompt:
             path = " | root path: " + (f"travels, up to {top:.2f} m/s" if top > 0 else "stays in place")
         return f"PosePrompt(T={self.length}): " + "".join(parts) + path
 
+
+_REPR_KEYS = 10  # PosePrompt's repr lists at most this many keys
 
 # ------------------------------------------------------------------------------------------------- helpers
 def _check_frame(f, T: int) -> int:

@@ -66,6 +66,10 @@ def test_repr_is_a_timeline():
     assert "[arms up@30]" in r
     # dots stand for the masked frames: 29 between the keys -> 8 dots, 29 after -> 8 dots
     assert r == "PosePrompt(T=60): [init@0]........[arms up@30]........"
+    # a long prompt (a walk's keys every half step) lists its first and last five keys and counts the rest
+    many = P.PosePrompt(300, {f: P.Key(torch.zeros(24, 3), text=f"k{f}", source="text") for f in range(0, 300, 10)})
+    r = repr(many)
+    assert r.count("[k") == 10 and "...(20 more keys)..." in r and "[k290@290]" in r and len(r) < 200
 
 
 def test_validation():

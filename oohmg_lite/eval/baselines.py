@@ -279,7 +279,18 @@ def interpolate_keys(keys: dict[int, torch.Tensor], T: int) -> torch.Tensor:
     return out
 
 
-class Interpolation:
+class _UsesMatching:
+    """A motion baseline that picks its poses with ``Matching``, made when first needed (it loads the bank)."""
+    _matching: "Matching | None" = None
+
+    @property
+    def matching(self) -> "Matching":
+        if self._matching is None:
+            self._matching = Matching()
+        return self._matching
+
+
+class Interpolation(_UsesMatching):
     """Slerp between key poses: ``generate_motion(prompt, T) -> pose (T, 24, 3), trans (T, 3)``.
 
     ``prompt``: a ``prompts.PosePrompt`` (its keys at their frames; its length is T); ``(K, 24, 3)``
@@ -290,12 +301,6 @@ class Interpolation:
 
     def __init__(self, matching: Matching | None = None, top: int = 5):
         self._matching, self.top = matching, top
-
-    @property
-    def matching(self) -> Matching:
-        if self._matching is None:
-            self._matching = Matching()
-        return self._matching
 
     def generate_motion(self, prompt, T: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         from ..prompts import kp_frames
@@ -323,7 +328,7 @@ class Interpolation:
         return [self.generate_motion(t, T) for t in texts]
 
 
-class MatchingNearestWindow:
+class MatchingNearestWindow(_UsesMatching):
     """Retrieve a whole motion: ``generate_motion(text, T) -> pose (T, 24, 3), trans (T, 3)``.
 
     The text is matched to its bank pose (:class:`Matching`); every frame of the mocap clips (the shipped
@@ -347,12 +352,6 @@ class MatchingNearestWindow:
         self._owner = torch.cat([torch.full((len(c),), i) for i, c in enumerate(self.clips)])
         self._frame = torch.cat([torch.arange(len(c)) for c in self.clips])
         self.last_match = None
-
-    @property
-    def matching(self) -> Matching:
-        if self._matching is None:
-            self._matching = Matching()
-        return self._matching
 
     def window_around(self, pose: torch.Tensor, T: int) -> tuple[torch.Tensor, torch.Tensor]:
         """The T-frame mocap window centred on the clip frame nearest to ``pose (24, 3)``."""
