@@ -53,8 +53,11 @@ LIGHT_RAISE_DEG = 35.0
 AMBIENT = 0.22
 ROUGHNESS = 0.85
 # The colour of the body's left limbs with ``tint_left=True``: a cool blue-grey against the warm wood, so
-# that students can tell left from right in figures. Off by default: the shipped teacher learned from
-# untinted renders.
+# that students can tell left from right in figures. Off by default, and kept out of the teacher's renders
+# on purpose (issue 9): the kit's teacher stands in for CLIP, and a user who swaps in real CLIP renders a
+# plain body, so a colour cue would teach the mini teacher (and TPA and the generators after it) a way to
+# tell left from right that the real pipeline does not have. Left and right are learnt from the geometry
+# instead, with mirrored poses as hard negatives (``teacher_train.TeacherConfig.mirror_pairs``).
 LEFT_TINT_RGB = (112, 140, 196)
 _FIT_MARGIN = 0.96      # the farthest vertex stays inside 96% of the half-frame
 _PACKAGES = "libegl1 libgl1 libegl-mesa0 (EGL) or libosmesa6 (OSMesa)"
@@ -410,8 +413,9 @@ def poses_key(poses: torch.Tensor, image_size: int) -> str:
 
 
 def render_cached(poses: torch.Tensor, image_size: int, cache_dir,
-                  chunk: int = 256) -> np.ndarray:
-    """uint8 ``(N, 5, S, S, 3)`` renders of ``poses`` by :class:`Renderer`, from ``cache_dir`` (a folder)
+                  chunk: int = 256, backend: str = "pyrender") -> np.ndarray:
+    """uint8 ``(N, 5, S, S, 3)`` renders of ``poses`` by :class:`Renderer` (``backend="pyrender"``) or
+    ``render_torch.TorchRenderer`` (``"torch"``, ~20x faster, no OpenGL), from ``cache_dir`` (a folder)
     when rendered before (the teacher's and TPA's training data).
 
     Rendered in chunks into a ``.npy`` memmap beside the final name, renamed when complete, so an
@@ -419,23 +423,33 @@ def render_cached(poses: torch.Tensor, image_size: int, cache_dir,
     """
     from tqdm.auto import tqdm
 
-    path = Path(cache_dir) / f"renders_{poses_key(poses, image_size)}_{image_size}px.npy"
+    if backend not in ("pyrender", "torch"):
+        raise OohmgError(f"unknown renderer {backend!r}: choose 'pyrender' or 'torch'")
+    tag = "" if backend == "pyrender" else f"_{backend}"
+    path = Path(cache_dir) / f"renders_{poses_key(poses, image_size)}_{image_size}px{tag}.npy"
     if path.exists():
         arr = np.load(path, mmap_mode="r")
         if arr.shape[0] == len(poses):
             return arr
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".partial.npy")
-    renderer = Renderer(image_size)
+    if backend == "torch":
+        from .render_torch import TorchRenderer
+        renderer = TorchRenderer(image_size)
+    else:
+        renderer = Renderer(image_size)
     shape = (len(poses), NUM_VIEWS, image_size, image_size, 3)
     out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.uint8, shape=shape)
     with tqdm(total=len(poses), desc=f"rendering {len(poses)} poses x {NUM_VIEWS} views at {image_size}px",
               unit="pose") as bar:
         for s in range(0, len(poses), chunk):
-            out[s:s + chunk] = renderer.render(poses[s:s + chunk], progress=False)
+            images = (renderer.render(poses[s:s + chunk]).numpy() if backend == "torch"
+                      else renderer.render(poses[s:s + chunk], progress=False))
+            out[s:s + chunk] = images
             bar.update(len(poses[s:s + chunk]))
     out.flush()
     del out
-    renderer.close()
+    if backend == "pyrender":
+        renderer.close()
     tmp.replace(path)
     return np.load(path, mmap_mode="r")

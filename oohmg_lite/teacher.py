@@ -125,7 +125,7 @@ class Teacher:
         """AvatarCLIP's pipeline: ``(N, 24, 3)`` axis-angle -> body -> 5 views at ``image_size`` -> image
         encoder -> mean feature ``(N, D)``. Rendering dominates the cost (see ``render.py``).
 
-        renderer: ``"pyrender"`` (OpenGL, the default: the shipped bank and TPA were made with it) or
+        renderer: ``"pyrender"`` (OpenGL, the default: the shipped bank's features were made with it) or
         ``"torch"`` (``render_torch.py``: the mannequin ray-cast in torch, batched, many times faster; its
         features agree with pyrender's at cosine >= 0.98, ``tests/test_render_torch.py``). batch_size:
         poses per render call (default 64 for pyrender, 256 for torch)."""

@@ -61,6 +61,9 @@ class TeacherConfig:
     n_limits: int = 10000          # uniform within joint limits (pose_sampling.random_pose_within_limits)
     n_per_concept: int = 600       # jittered poses per named concept (pose_sampling.concept_poses)
     captions_per_pose: int = 10    # captions drawn per pose (one is sampled per step)
+    mirror_pairs: bool = True      # every non-mocap pose comes with its left/right mirror, and each batch
+    #                                holds both halves of its pairs: hard negatives for left vs right
+    renderer: str = "torch"        # "torch" (render_torch, ~20x faster) or "pyrender" (OpenGL)
     train_views: int = 5           # views per pose in a training step (a random subset of the 5)
     val_fraction: float = 0.05     # poses held out for validation
     # model (see teacher.MiniArch)
@@ -84,12 +87,14 @@ class TeacherConfig:
 
     @classmethod
     def lite(cls) -> "TeacherConfig":
-        """~25 min on 2 CPU cores; the shipped teacher. Two captions per pose: MiniLM on ~25k unique
-        captions takes ~10 min on a busy 2-core CPU. Three of the 5 views per training step: 40% less
-        compute, and per-view features learn to agree (evaluation uses all 5)."""
-        return cls(n_mocap=6000, n_perturbed=5000, n_limits=3000, n_per_concept=120, captions_per_pose=2,
-                   train_views=3, dim=256, image_size=64, width=16, double=False, text_hidden=512, steps=1200,
-                   batch_size=128, lr=2e-3, threads=2, bank_size=6000)
+        """48 min on 2 CPU cores (measured 2895 s); the shipped teacher. 102,838 poses (all but the
+        2,038 mocap frames in mirror pairs) rendered by the torch renderer (3.5 min; pyrender would take
+        ~50), 4 captions each: MiniLM on 368k unique captions (19 min) and 4000 steps of 256 (22 min) are
+        the long steps. Three of the 5 views per training step: 40% less compute, and per-view features
+        learn to agree (evaluation uses all 5)."""
+        return cls(n_mocap=6000, n_perturbed=30000, n_limits=10000, n_per_concept=400, captions_per_pose=4,
+                   train_views=3, dim=256, image_size=64, width=16, double=False, text_hidden=512, steps=4000,
+                   batch_size=256, lr=2e-3, threads=2, bank_size=6000)
 
     @classmethod
     def quick(cls, base: "TeacherConfig | None" = None) -> "TeacherConfig":
@@ -147,14 +152,19 @@ def fold_root(poses: torch.Tensor) -> torch.Tensor:
     return out
 
 
-def build_poses(cfg: TeacherConfig) -> tuple[torch.Tensor, np.ndarray]:
-    """The training poses ``(N, 24, 3)``, all facing the cameras, and a source label per pose.
+def build_poses(cfg: TeacherConfig, partners: bool = False):
+    """The training poses ``(N, 24, 3)``, all facing the cameras, and a source label per pose (and, with
+    ``partners=True``, each pose's mirror partner: an index, or -1).
 
     Mocap frames come with the root zeroed (``data.mocap_poses``); the other sources with their random yaw
     removed (``face_cameras``) and, for half of those that tilt the pelvis, the tilt folded into the
     spine (``fold_root``), so that the upright-root poses the later stages generate are covered too.
+    With ``cfg.mirror_pairs`` the non-mocap poses are followed by their mirrors (``skeleton.mirror_pose``;
+    a mirrored concept pose is labelled with the mirrored concept); the mocap frames already come with
+    theirs (when all are kept).
     """
     from . import data, pose_sampling
+    from .skeleton import mirror_pose
 
     rng = np.random.default_rng(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
@@ -166,8 +176,7 @@ def build_poses(cfg: TeacherConfig) -> tuple[torch.Tensor, np.ndarray]:
     if len(names) != len(mocap):
         raise OohmgError("data.mocap_poses no longer lists the clips' frames in order; update build_poses")
     pick = _even(len(mocap), cfg.n_mocap)
-    parts.append(mocap[pick])
-    labels += [f"mocap:{n}" for n in names[pick]]
+    mocap_part, mocap_labels = mocap[pick], [f"mocap:{n}" for n in names[pick]]
 
     if cfg.n_perturbed:
         base = mocap[torch.from_numpy(rng.integers(0, len(mocap), cfg.n_perturbed))]
@@ -187,11 +196,31 @@ def build_poses(cfg: TeacherConfig) -> tuple[torch.Tensor, np.ndarray]:
         parts.append(face_cameras(cposes))
         labels += [f"concept:{c}" for c in clabels]
 
-    poses = torch.cat([p.float().reshape(-1, 24, 3) for p in parts])
-    tilted = torch.nonzero(poses[:, 0].norm(dim=-1) > 0).flatten()
+    made = torch.cat([p.float().reshape(-1, 24, 3) for p in parts]) if parts else torch.zeros(0, 24, 3)
+    tilted = torch.nonzero(made[:, 0].norm(dim=-1) > 0).flatten()
     fold = tilted[torch.from_numpy(rng.random(len(tilted)) < 0.5)]
-    poses[fold] = fold_root(poses[fold])
-    return poses, np.array(labels)
+    made[fold] = fold_root(made[fold])
+    m, n = len(mocap_part), len(made)
+    partner = np.full(m + n, -1)
+    if len(pick) == len(mocap):                      # clips then their mirrors: frame i <-> i + half
+        half = len(mocap) // 2
+        partner[:m] = (np.arange(m) + half) % len(mocap)
+    if cfg.mirror_pairs and n:
+        made = torch.cat([made, mirror_pose(made)])
+        labels = labels + [_mirror_label(lab) for lab in labels]
+        partner = np.concatenate([partner, np.full(n, -1)])
+        partner[m:m + n], partner[m + n:] = np.arange(m + n, m + 2 * n), np.arange(m, m + n)
+    poses = torch.cat([mocap_part, made])
+    labels = np.array(mocap_labels + labels)
+    return (poses, labels, partner) if partners else (poses, labels)
+
+
+def _mirror_label(label: str) -> str:
+    """``"concept:left arm up"`` -> ``"concept:right arm up"``; other labels are their own mirror."""
+    if not label.startswith("concept:"):
+        return label
+    swap = {"left": "right", "right": "left"}
+    return "concept:" + " ".join(swap.get(w, w) for w in label[len("concept:"):].split(" "))
 
 
 # ------------------------------------------------------------------------------------------------
@@ -297,15 +326,15 @@ def _train_teacher(cfg: TeacherConfig, quick: bool, out: Path, bank_out: Path, r
     report: dict = {"config": dataclasses.asdict(cfg), "quick": quick, "timings_s": {}}
     lap = _stopwatch(report["timings_s"])
 
-    # 1. poses, split into training and held-out
-    poses, labels = build_poses(cfg)
-    train_idx, val_idx = split(cfg, len(poses))
+    # 1. poses, split into training and held-out (a pose and its mirror on the same side)
+    poses, labels, partner = build_poses(cfg, partners=True)
+    train_idx, val_idx = split(cfg, len(poses), partner)
     report["data"] = {"poses": len(poses), "train": len(train_idx), "val": len(val_idx),
                       "sources": _sources(labels)}
     lap("poses")
 
     # 2. renders (cached)
-    renders = render_cached(poses, cfg.image_size, cache_dir)
+    renders = render_cached(poses, cfg.image_size, cache_dir, backend=cfg.renderer)
     lap("render")
 
     # 3. captions and their frozen sentence embeddings
@@ -316,7 +345,8 @@ def _train_teacher(cfg: TeacherConfig, quick: bool, out: Path, bank_out: Path, r
 
     # 4. contrastive training
     ckpt_path = cache_dir / f"fit_{poses_key(poses, cfg.image_size)}_{_cfg_hash(cfg)}.pt"
-    model, history = _contrastive(cfg, renders, train_idx, cap_ids, emb, progress, ckpt_path)
+    model, history = _contrastive(cfg, renders, train_idx, cap_ids, emb, progress, ckpt_path,
+                                  _hard_partners(poses, partner))
     report["loss"] = {"first": history["loss"][0], "last": history["loss"][-1],
                       "history": list(zip(history["step"], [round(v, 4) for v in history["loss"]]))}
     report["logit_scale"] = float(model.logit_scale.exp())
@@ -329,12 +359,25 @@ def _train_teacher(cfg: TeacherConfig, quick: bool, out: Path, bank_out: Path, r
 
     # 6. save the weights and the pose bank
     atomic_save(model.state(), out)
-    keep = _save_bank(model, cfg, poses, labels, train_idx, renders, bank_out)
+    keep = _save_bank(model, cfg, poses, labels, train_idx, bank_out, cache_dir)
     report["paths"] = {"weights": str(out), "bank": str(bank_out)}
     if register:
         _register(cfg, report, labels[keep], out)
     lap("save")
     return report
+
+
+def _hard_partners(poses: torch.Tensor, partner: np.ndarray, min_m: float = 0.3) -> np.ndarray:
+    """``partner`` where a pose and its mirror differ (some joint moves >= ``min_m`` metres), else -1: the
+    mirror of a near-symmetric pose is nearly the same picture, no negative to learn left from right with
+    (jittered "arms up" poses and their mirrors differ by 0.16-0.42 m, p10-p90; "left arm up" by 1.0-1.3)."""
+    from .skeleton import forward_kinematics
+
+    j = forward_kinematics(poses)
+    has = np.flatnonzero(partner >= 0)
+    far = np.zeros(len(poses), bool)
+    far[has] = (j[has] - j[partner[has]]).norm(dim=-1).amax(-1).numpy() >= min_m
+    return np.where(far, partner, -1)
 
 
 def _stopwatch(timings: dict):
@@ -349,15 +392,29 @@ def _stopwatch(timings: dict):
 
 
 def _contrastive(cfg: TeacherConfig, renders: np.ndarray, train_idx: np.ndarray, cap_ids: torch.Tensor,
-                 emb: torch.Tensor, progress: bool, ckpt_path: Path) -> tuple[MiniTeacher, dict]:
+                 emb: torch.Tensor, progress: bool, ckpt_path: Path,
+                 partner: np.ndarray | None = None) -> tuple[MiniTeacher, dict]:
     """CLIP's contrastive training (Radford et al. 2021, Sec. 2.3): ``train.fit`` of a fresh mini teacher
     on ``clip_loss`` over batches of (a random subset of the views of a pose, one of its captions);
-    returns the frozen model and the history."""
+    returns the frozen model and the history.
+
+    With ``partner`` (each pose's mirror, or -1; ``build_poses``), half of each batch is drawn at random
+    and the other half is those poses' mirrors (a random pose where one has none): a caption that says
+    "left arm up" must then beat, in its own batch, the same body with the right arm up."""
     model = MiniTeacher(cfg.arch())
     train_idx_t = torch.from_numpy(train_idx)
+    mate = None
+    if partner is not None and cfg.mirror_pairs:
+        position = np.full(len(partner), -1)
+        position[train_idx] = np.arange(len(train_idx))
+        mate = torch.from_numpy(np.where(partner[train_idx] >= 0, position[partner[train_idx]], -1))
 
     def batch_fn(step, bs, g):
         rows = torch.randint(0, len(train_idx), (bs,), generator=g)
+        if mate is not None:
+            half = bs // 2
+            m = mate[rows[:half]]
+            rows[half:2 * half] = torch.where(m >= 0, m, rows[half:2 * half])
         ids = cap_ids[rows, torch.randint(0, cap_ids.shape[1], (bs,), generator=g)]
         # sorted indices read the memmap in one forward sweep
         order = torch.argsort(train_idx_t[rows])
@@ -383,12 +440,14 @@ def _contrastive(cfg: TeacherConfig, renders: np.ndarray, train_idx: np.ndarray,
 
 
 def _save_bank(model: MiniTeacher, cfg: TeacherConfig, poses: torch.Tensor, labels: np.ndarray,
-               train_idx: np.ndarray, renders: np.ndarray, bank_out: Path) -> np.ndarray:
+               train_idx: np.ndarray, bank_out: Path, cache_dir: Path) -> np.ndarray:
     """The pose bank: up to ``bank_size`` upright training poses with their original-pipeline features
-    (float16), written to ``bank_out``; returns the indices of the poses kept."""
+    (float16), written to ``bank_out``; returns the indices of the poses kept. The features come from
+    pyrender's renders (cached), whichever renderer trained the teacher: ``original_pipeline``'s default,
+    the reference the torch renderer is tested against."""
     upright = train_idx[(poses[train_idx, 0].norm(dim=-1) == 0).numpy()]
     keep = _bank_subset(labels, upright, cfg.bank_size, cfg.seed)
-    feats = image_features(model, renders[keep])
+    feats = image_features(model, render_cached(poses[keep], cfg.image_size, cache_dir, backend="pyrender"))
     atomic_write(bank_out, lambda tmp: np.savez_compressed(
         open(tmp, "wb"), poses=poses[keep].numpy().astype(np.float32),
         features=feats.numpy().astype(np.float16), labels=labels[keep].astype("U32"),
@@ -412,10 +471,18 @@ def _register(cfg: TeacherConfig, report: dict, bank_labels: np.ndarray, out: Pa
                    teacher_sha256=_sha(out))
 
 
-def split(cfg: TeacherConfig, n: int) -> tuple[np.ndarray, np.ndarray]:
+def split(cfg: TeacherConfig, n: int, partner: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Sorted training and held-out pose indices: ``train.holdout_split`` of a seeded random
-    ``val_fraction``, at least 8 held out (the retrieval report needs a few)."""
-    return holdout_split(n, cfg.val_fraction, np.random.default_rng(cfg.seed + SPLIT_SEED_OFFSET), at_least=8)
+    ``val_fraction``, at least 8 held out (the retrieval report needs a few). With ``partner``
+    (``build_poses``), the split is over mirror pairs, so no held-out pose has its mirror in training."""
+    rng = np.random.default_rng(cfg.seed + SPLIT_SEED_OFFSET)
+    if partner is None or (partner < 0).all():
+        return holdout_split(n, cfg.val_fraction, rng, at_least=8)
+    group = np.where(partner >= 0, np.minimum(np.arange(n), partner), np.arange(n))
+    heads = np.unique(group)
+    _, val_heads = holdout_split(len(heads), cfg.val_fraction, rng, at_least=8)
+    is_val = np.isin(group, heads[val_heads])
+    return np.flatnonzero(~is_val), np.flatnonzero(is_val)
 
 
 def make_captions(cfg: TeacherConfig, poses, labels, train_idx, val_idx):
@@ -458,14 +525,19 @@ def _sha(path: Path) -> str:
 
 
 def _bank_subset(labels: np.ndarray, train_idx: np.ndarray, size: int, seed: int) -> np.ndarray:
-    """All (root-identity) training concept poses plus a random draw of the rest, sorted, <= ``size``."""
+    """The (root-identity) training concept poses, at most half of ``size`` (a random draw when there are
+    more), plus a random draw of the rest; sorted, <= ``size``. Capped so that the bank stays a sample
+    of bodies in general, not of the 26 named concepts alone."""
     concept = train_idx[np.char.startswith(labels[train_idx].astype(str), "concept:")]
     rest = train_idx[~np.isin(train_idx, concept)]
     rng = np.random.default_rng(seed + BANK_SEED_OFFSET)
-    if len(concept) > size:
-        concept = rng.choice(concept, size, replace=False)
+    if len(concept) > size // 2:
+        concept = rng.choice(concept, size // 2, replace=False)
     extra = rng.choice(rest, min(len(rest), size - len(concept)), replace=False)
     return np.sort(np.concatenate([concept, extra]))
+
+
+_RENDERER_NAMES = {"torch": "render_torch.TorchRenderer", "pyrender": "render.Renderer"}
 
 
 def _describe(cfg: TeacherConfig, report: dict) -> dict:
@@ -474,7 +546,11 @@ def _describe(cfg: TeacherConfig, report: dict) -> dict:
                               f"frames with mirrors, root zeroed; noisy copies (sigma 0.25-1.5 x "
                               f"{cfg.perturb_sigma} rad); uniform within joint limits; jittered concept "
                               f"poses; all facing the cameras (yaw removed; half of the pelvis-tilted ones "
-                              f"folded into the spine). Each rendered by render.Renderer({cfg.image_size}) from 5 views, with "
-                              f"{cfg.captions_per_pose} automatic captions per pose (captions.captions)."),
+                              f"folded into the spine)"
+                              + ("; every non-mocap pose followed by its left/right mirror, and each batch "
+                                 "holding the mirrors of half its poses" if cfg.mirror_pairs else "")
+                              + f". Each rendered by {_RENDERER_NAMES[cfg.renderer]}({cfg.image_size}) from 5 views, "
+                              f"with {cfg.captions_per_pose} automatic captions per pose (captions.captions); "
+                              f"the bank's features from pyrender's renders."),
             "val": report.get("val"), "final_loss": report["loss"]["last"],
             "timings_s": report["timings_s"]}

@@ -46,7 +46,8 @@ def assert_clean_error(out, *needles):
 # tiny runs of 120 steps, a checkpoint every 10; TPA without the poses that need the renderer
 STAGE_ARGS = {
     "prior": ["--set", "steps=120", "--set", "batch_size=8"],
-    "tpa": ["--set", "steps=120", "--set", "n_prior=0", "--set", "n_perturbed=0"],
+    "tpa": ["--set", "steps=120", "--set", "n_prior=0", "--set", "n_perturbed=0", "--set", "n_concept=0",
+            "--set", "n_generated=0"],
     "t2p": ["--set", "iters_per_epoch=120"],
     "motion": ["--set", "steps=120"],
     "motion-vae": ["--set", "steps=120"],

@@ -17,7 +17,8 @@ BG = np.array(BACKGROUND, np.uint8)
 J = skeleton.JOINT_INDEX
 # Measured on these 106 poses (40 mocap, 26 concept, 40 random within limits) against pyrender on Mesa
 # llvmpipe: per-pose silhouette IoU (5 views pooled) min 0.985 / mean 0.991; the mini teacher's 5-view
-# features, cosine min 0.992 / mean 0.998, all 106 poses >= 0.98 (issue 9's bar).
+# features, cosine min 0.992 / mean 0.998 with the teacher shipped before issue 9's retraining, min 0.989 /
+# mean 0.997 with the retrained one (trained on the torch renderer's images); all 106 poses >= 0.98 (issue 9's bar).
 IOU_MIN, IOU_MEAN = 0.98, 0.99
 COS_MIN, COS_MEAN, COS_SHARE = 0.98, 0.99, 1.0  # share of poses at cosine >= 0.98
 
@@ -217,7 +218,10 @@ def test_teacher_loss_reaches_the_joint_angles(poses):
     p = p0.clone().requires_grad_(True)
     loss(p).backward()
     assert torch.isfinite(p.grad).all() and p.grad[:, 1:].abs().sum() > 0
-    eps = 1e-6  # the soft edges are 0.15 px wide: the loss is smooth, but curved at the scale of 1e-4 rad
+    # The soft edges are 0.15 px wide and the image tower has ReLU kinks: the loss is curved at small
+    # scales. Measured with the retrained teacher: the central difference is -1.418 at eps 1e-6, -1.2844 at
+    # 1e-7 and -1.28314 at 1e-8, converging to the analytic -1.28313; float64 keeps 1e-8 exact enough.
+    eps = 1e-8
     with torch.no_grad():
         fd = (loss(p0 + eps * v) - loss(p0 - eps * v)) / (2 * eps)
     assert float((p.grad * v).sum()) == pytest.approx(float(fd), rel=0.02, abs=1e-6)

@@ -3,6 +3,7 @@
 Interface tests run on the shipped mini teacher (``assets/teacher/mini.pt``) when it is in the manifest,
 else on a quick-trained one. Quality tests need the shipped weights and pose bank.
 """
+import dataclasses
 import json
 import shutil
 from pathlib import Path
@@ -134,8 +135,39 @@ def test_quick_training_loss_falls(quick_run):
     # renders are cached: a second call of the renderer cache does not re-render
     from oohmg_lite.teacher_train import build_poses, render_cached, TeacherConfig
     poses, _ = build_poses(TeacherConfig.lite().quick())
-    assert len(list((d / "cache").glob("renders_*.npy"))) == 1
-    assert render_cached(poses, 64, d / "cache").shape == (len(poses), 5, 64, 64, 3)
+    # the training renders (torch) and the bank's (pyrender, the reference its features come from)
+    assert len(list((d / "cache").glob("renders_*_64px_torch.npy"))) == 1
+    assert len(list((d / "cache").glob("renders_*_64px.npy"))) == 1
+    assert render_cached(poses, 64, d / "cache", backend="torch").shape == (len(poses), 5, 64, 64, 3)
+    assert len(list((d / "cache").glob("renders_*.npy"))) == 2
+    with pytest.raises(OohmgError, match="unknown renderer"):
+        render_cached(poses, 64, d / "cache", backend="opengl")
+
+
+def test_mirror_pairs_are_exact_kept_together_and_batched():
+    """Every non-mocap pose has its mirror in the set (a mirrored concept under the mirrored name), the
+    held-out split never separates a pair, and symmetric poses get no partner to be a hard negative."""
+    from oohmg_lite.skeleton import mirror_pose
+    from oohmg_lite.teacher_train import TeacherConfig, _hard_partners, build_poses, split
+
+    cfg = dataclasses.replace(TeacherConfig.quick(), n_per_concept=20)
+    poses, labels, partner = build_poses(cfg, partners=True)
+    has = np.flatnonzero(partner >= 0)
+    assert len(has) >= len(poses) - cfg.n_mocap and (partner[partner[has]] == has).all()
+    assert torch.equal(mirror_pose(poses[has]), poses[partner[has]])
+    left = [i for i in has if labels[i] == "concept:left arm up"]
+    assert left and all(labels[partner[i]] == "concept:right arm up" for i in left)
+    train_idx, val_idx = split(cfg, len(poses), partner)
+    assert len(np.intersect1d(train_idx, val_idx)) == 0 and len(train_idx) + len(val_idx) == len(poses)
+    on_val = np.isin(np.arange(len(poses)), val_idx)
+    assert (on_val[has] == on_val[partner[has]]).all()
+    hard = _hard_partners(poses, partner)
+    sym = [i for i in has if labels[i] == "concept:arms up"]
+    assert sym and (hard[sym] == -1).mean() >= 0.5       # arms up is (nearly) its own mirror: no negative
+    assert (hard[left] == partner[left]).all()           # left arm up vs right arm up: a negative
+    no_pairs = dataclasses.replace(cfg, mirror_pairs=False)
+    p2, _ = build_poses(no_pairs)
+    assert len(poses) - cfg.n_mocap == 2 * (len(p2) - cfg.n_mocap)  # the mirrors double the rest
 
 
 def test_original_pipeline_matches_render_then_encode(teacher):
@@ -162,6 +194,8 @@ def bank():
 @needs_shipped
 def test_bank(bank, teacher):
     assert len(bank) >= 4000 and bank.features.shape == (len(bank), teacher.dim)
+    concept = np.char.startswith(bank.labels.astype(str), "concept:")
+    assert 0.2 < concept.mean() <= 0.5  # bodies in general, not the 26 concepts alone (teacher_train._bank_subset)
     assert torch.allclose(bank.features.norm(dim=-1), torch.ones(len(bank)), atol=2e-3)
     assert (bank.poses[:, 0] == 0).all()
     # the stored features are the original pipeline's (float16 storage)

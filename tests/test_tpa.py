@@ -98,6 +98,36 @@ def test_new_poses_are_deterministic_and_root_free():
     assert float(pert.std()) == pytest.approx(cfg.perturb_sigma, rel=0.25)  # bank poses are zero here
 
 
+def test_new_sources_concepts_and_the_generators_own_poses(tmp_path):
+    """The lite preset's extra sources: jittered concept poses and the shipped generator's poses (for
+    noise and for caption features), deterministic, root and hands at identity; their pipeline features
+    come from the torch renderer (a cache entry of its own) and the report holds the generated poses'
+    held-out cosine apart from the other new poses'."""
+    _shipped("text2pose/t2p_wordless_lite.pt")
+    import dataclasses
+    from oohmg_lite.teacher import load_teacher
+
+    teacher = load_teacher("mini")
+    bank = torch.zeros(40, 24, 3)
+    cfg = dataclasses.replace(tpa.TPAConfig.quick(), n_prior=0, n_perturbed=0, n_concept=30, n_generated=24)
+    a, la = tpa.new_poses(cfg, bank, None, teacher)
+    b, _ = tpa.new_poses(cfg, bank, None, teacher)
+    assert torch.equal(a, b) and a.shape == (54, 24, 3)
+    assert list(np.unique(la, return_counts=True)[1]) == [30, 24]
+    assert float(a[:, [0, 22, 23]].abs().max()) == 0.0
+    gen = a[np.asarray(la) == "generated"]
+    assert float(torch.cdist(gen[:12].flatten(1), gen[:12].flatten(1)).max()) > 0.5  # noise features differ
+    with pytest.raises(Exception, match="teacher"):
+        tpa.new_poses(cfg, bank, None, None)
+    f = tpa.pipeline_features_cached(teacher, a[:4], tmp_path, renderer="torch")
+    ref = teacher.original_pipeline(a[:4])                  # pyrender: the reference
+    assert (f * ref).sum(-1).min() > 0.97 and len(list(tmp_path.glob("pipeline_*_torch.pt"))) == 1
+    cfg = dataclasses.replace(cfg, n_concept=8, n_generated=40, steps=30, renderer="torch", val_fraction=0.2)
+    model = tpa.train_tpa(cfg, teacher=teacher, progress=False, cache_dir=tmp_path)
+    assert model.report["data"]["new_sources"] == {"concept": 8, "generated": 40}
+    assert {"val_generated_cos", "val_new_cos", "val_bank_cos"} <= set(model.report)
+
+
 def test_quick_distillation_beats_the_constant_predictor():
     _shipped("bank/bank.npz")
     from oohmg_lite.teacher import Bank, load_bank

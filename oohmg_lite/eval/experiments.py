@@ -309,8 +309,8 @@ def short_tpa(steps: int, config=None):
     from ..tpa import TPAConfig, train_tpa
 
     c = _config(config)
-    cfg = dataclasses.replace(TPAConfig.lite(), steps=int(steps), n_prior=0, n_perturbed=0, seed=c.seed,
-                              threads=c.threads)
+    cfg = dataclasses.replace(TPAConfig.lite(), steps=int(steps), n_prior=0, n_perturbed=0, n_concept=0,
+                              n_generated=0, seed=c.seed, threads=c.threads)
     key = ("tpa", json.dumps(dataclasses.asdict(cfg), sort_keys=True))
     if key not in _RUNS:
         _RUNS[key] = train_tpa(cfg, progress=False)

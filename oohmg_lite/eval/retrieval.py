@@ -63,8 +63,8 @@ def heldout_set(config="lite") -> tuple[torch.Tensor, list[str], np.ndarray]:
     from ..teacher_train import TeacherConfig, build_poses, make_captions, split
 
     config = preset(TeacherConfig, config, "teacher")
-    poses, labels = build_poses(config)
-    train_idx, val_idx = split(config, len(poses))
+    poses, labels, partner = build_poses(config, partners=True)
+    train_idx, val_idx = split(config, len(poses), partner)
     _, _, keep, texts = make_captions(config, poses, labels, train_idx, val_idx)
     rows = val_idx[np.asarray(keep, dtype=int)]
     return poses[rows], list(texts), labels[rows]
@@ -76,23 +76,25 @@ def _poses(poses, what: str = "poses") -> torch.Tensor:
 
 
 @torch.no_grad()
-def pipeline_features(poses, teacher, batch_size: int = 64) -> torch.Tensor:
+def pipeline_features(poses, teacher, batch_size: int = 64, renderer: str = "pyrender") -> torch.Tensor:
     """``(N, 24, 3)`` -> ``(N, D)`` unit features: the teacher's original pipeline (renders 5 views of every
-    pose; ~25 poses/s), in chunks of ``batch_size``, quietly (no progress bar). ``metrics`` re-exports it."""
+    pose; ~25 poses/s with pyrender, ~400 with ``renderer="torch"``), in chunks of ``batch_size``, quietly
+    (no progress bar). ``metrics`` re-exports it."""
     poses = _poses(poses)
-    feats = torch.cat([teacher.original_pipeline(poses[s:s + batch_size], batch_size=batch_size)
+    kw = {} if renderer == "pyrender" else {"renderer": renderer}
+    feats = torch.cat([teacher.original_pipeline(poses[s:s + batch_size], batch_size=batch_size, **kw)
                        for s in range(0, len(poses), batch_size)])
     return _feats(feats, "pipeline features")
 
 
-def heldout_retrieval(teacher, config="lite", max_poses: int | None = None) -> dict:
+def heldout_retrieval(teacher, config="lite", max_poses: int | None = None, renderer: str = "pyrender") -> dict:
     """Held-out retrieval of the teacher's training (``teacher_train.evaluate``), reproduced from shipped
     weights: the held-out poses are rendered by ``original_pipeline`` and matched to their held-out captions.
 
     Returns ``{"n", "text->pose R@1", "text->pose R@5", "pose->text R@1", "pose->text R@5", "chance R@1",
-    "chance R@5", "seconds"}``. ``max_poses`` takes an even subset (faster; chance rises as N falls).
-    The shipped lite run measured R@1 0.082 / R@5 0.295 (text->pose, N=658) before its weights were
-    stored in float16.
+    "chance R@5", "seconds"}``. ``max_poses`` takes an even subset (faster; chance rises as N falls);
+    ``renderer="torch"`` renders with ``render_torch`` (~15x faster; the shipped lite teacher was trained
+    on its renders). The training run's own figures are the manifest's ``val`` of ``teacher/mini.pt``.
     """
     t0 = time.perf_counter()
     poses, texts, _ = heldout_set(config)
@@ -102,7 +104,7 @@ def heldout_retrieval(teacher, config="lite", max_poses: int | None = None) -> d
         pick = np.linspace(0, len(poses) - 1, num=min(max_poses, len(poses))).round().astype(int)
         poses, texts = poses[pick], [texts[i] for i in pick]
     txt = _feats(teacher.encode_text(texts), "text features")
-    img = pipeline_features(poses, teacher)
+    img = pipeline_features(poses, teacher, batch_size=256 if renderer == "torch" else 64, renderer=renderer)
     n = len(texts)
     out = {"n": n, **{f"text->pose {k}": v for k, v in recall_at(txt @ img.T).items()},
            **{f"pose->text {k}": v for k, v in recall_at(img @ txt.T).items()},
