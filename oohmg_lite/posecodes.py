@@ -291,6 +291,14 @@ def concept_matrix(joints) -> np.ndarray:
     return np.stack([rules[c] for c in CONCEPTS], -1).reshape(lead + (len(CONCEPTS),))
 
 
+_SIDES = {"left": "right", "right": "left"}
+
+
+def mirror_concept(concept: str) -> str:
+    """``"left arm up"`` -> ``"right arm up"``; a concept without a side is its own mirror."""
+    return " ".join(_SIDES.get(w, w) for w in concept.split())
+
+
 def concepts(joints):
     """The concepts a pose shows: ``(24, 3)`` joints -> ``set[str]``; ``(N, 24, 3)`` -> list of sets."""
     M = concept_matrix(joints)

@@ -217,10 +217,10 @@ def build_poses(cfg: TeacherConfig, partners: bool = False):
 
 def _mirror_label(label: str) -> str:
     """``"concept:left arm up"`` -> ``"concept:right arm up"``; other labels are their own mirror."""
-    if not label.startswith("concept:"):
-        return label
-    swap = {"left": "right", "right": "left"}
-    return "concept:" + " ".join(swap.get(w, w) for w in label[len("concept:"):].split(" "))
+    from .posecodes import mirror_concept
+
+    prefix = "concept:"
+    return prefix + mirror_concept(label[len(prefix):]) if label.startswith(prefix) else label
 
 
 # ------------------------------------------------------------------------------------------------

@@ -19,10 +19,10 @@ import torch
 import torch.nn.functional as F
 
 from ..errors import OohmgError
+from ..posecodes import mirror_concept
 
 FILES = ("texts/paraphrases.jsonl", "texts/paraphrases_heldout.jsonl")
 METHODS = ("matching", "wordless", "text", "vposer-optimize")
-_SWAP = {"left": "right", "right": "left"}
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -32,11 +32,6 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     p, d = k / n, 1 + z * z / n
     centre, half = (p + z * z / (2 * n)) / d, z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
     return max(0.0, centre - half), min(1.0, centre + half)
-
-
-def mirror_concept(concept: str) -> str:
-    """``"left arm up"`` -> ``"right arm up"``; a concept without a side is its own mirror."""
-    return " ".join(_SWAP.get(w, w) for w in concept.split())
 
 
 def judge(poses: torch.Tensor, expected: list[str]) -> dict:
