@@ -264,7 +264,8 @@ def cmd_motion(a) -> None:
         jobs = [{"text": t} for t in _read_texts(a)]
     for flag, given, why in (("--seed", a.seed is not None, "has no latent to sample"),
                              ("--no-initial-pose", a.no_initial_pose, "never adds an initial pose"),
-                             ("--no-root-path", a.no_root_path, "has no root path to leave out")):
+                             ("--no-root-path", a.no_root_path, "has no root path to leave out"),
+                             ("--no-fix-feet", a.no_fix_feet, "has no feet clean-up to leave out")):
         if a.method != "oohmg" and given:
             raise OohmgError(f"{flag} works with --method oohmg only: {a.method} {why}")
     outputs = _motion_outputs(a, len(jobs))
@@ -279,11 +280,12 @@ def cmd_motion(a) -> None:
                                      f"({MODEL_FPS:g} fps); at --fps {a.fps:g} put keys at least "
                                      f"{math.ceil(a.fps / MODEL_FPS)} frames apart")
             motions = [text2motion.keys_to_motion(model_keys, T=model_frames, initial_pose=not a.no_initial_pose,
-                                                  seed=a.seed, root_path=not a.no_root_path)]
+                                                  seed=a.seed, root_path=not a.no_root_path,
+                                                  fix_feet=not a.no_fix_feet)]
         else:
             motions = text2motion.text_to_motion([j["text"] for j in jobs], T=model_frames,
                                                  initial_pose=not a.no_initial_pose, seed=a.seed,
-                                                 root_path=not a.no_root_path)
+                                                 root_path=not a.no_root_path, fix_feet=not a.no_fix_feet)
         pairs = [(m.pose, m.trans) for m in motions]
     else:
         from .eval import baselines
@@ -555,6 +557,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-root-path", action="store_true",
                    help="oohmg only: let the motion model move the root itself (the paper's way) instead of the "
                         "prompt's root path (held poses stay in place, steps walk forward)")
+    s.add_argument("--no-fix-feet", action="store_true",
+                   help="oohmg only: keep the model's own height and legs instead of lifting the body onto the "
+                        "floor and keeping a foot that is on it from sliding (feet.clean_feet)")
     s.add_argument("--method", choices=MOTION_METHODS, default="oohmg")
     s.add_argument("--jsonl", action="store_true", help="one JSON object per motion (the default output)")
     s.add_argument("--bvh", metavar="FILE", help="also write BVH (FILE_0.bvh, FILE_1.bvh... for several)")

@@ -41,6 +41,7 @@ from typing import Sequence
 import torch
 
 from .errors import OohmgError
+from .feet import clean_feet
 from .motion import complete_long
 from .motion_features import FPS, VEL, YAW_VEL, feature_joints, from_features, keys_to_features
 from .prompts import Key, PosePrompt, PosesOfTexts, from_keys, kp_frames, with_initial_pose, with_root_path
@@ -211,8 +212,10 @@ def plant_feet(feats: torch.Tensor, path: torch.Tensor, fps: float = FPS) -> tor
     return out
 
 
-def generate_motions_from_prompts(prompts: Sequence[PosePrompt], model=None, seed: int | None = None) -> list[Motion]:
-    """Complete several prompts in one pass of the motion model (prompts of one length are batched)."""
+def generate_motions_from_prompts(prompts: Sequence[PosePrompt], model=None, seed: int | None = None,
+                                  fix_feet: bool = True) -> list[Motion]:
+    """Complete several prompts in one pass of the motion model (prompts of one length are batched).
+    fix_feet: see :func:`generate_motion`."""
     model = _model(model)
     prompts = list(prompts)
     if not prompts:
@@ -236,20 +239,25 @@ def generate_motions_from_prompts(prompts: Sequence[PosePrompt], model=None, see
                 feats[j] = plant_feet(feats[j], prompts[i].root_velocity, fps)
         pose, trans = from_features(feats, fps)
         for j, i in enumerate(idx):
-            out[i] = Motion(pose[j], trans[j], fps, prompts[i])
+            p, t = pose[j], trans[j]
+            if fix_feet and prompts[i].root_velocity is not None:  # feet on the floor, kept still there
+                p, t = clean_feet(p, t)
+            out[i] = Motion(p, t, fps, prompts[i])
     return out
 
 
-def generate_motion(prompt: PosePrompt, model=None, seed: int | None = None) -> Motion:
+def generate_motion(prompt: PosePrompt, model=None, seed: int | None = None, fix_feet: bool = True) -> Motion:
     """Complete one ``PosePrompt`` (up to ``max_frames()``; past one window, window by window) -> :class:`Motion`.
 
     model: a ``motion.MaskedMotionModel`` (default ``load_motion_model()``). seed: None (default) uses
     latent 0, the paper's inference, so the same prompt always gives the same motion; an integer draws the
     latent from N(0, I) with that seed instead (a reproducible variation the paper does not use).
+    fix_feet: where the prompt has a root path, lift the body onto the floor and keep a foot that is on
+    it from sliding (``feet.clean_feet``, an addition of the kit); False: the model's own height and legs.
     """
     if not isinstance(prompt, PosePrompt):
         raise OohmgError(f"generate_motion takes a PosePrompt (see prompts.pose_prompt), got {type(prompt).__name__}")
-    return generate_motions_from_prompts([prompt], model, seed)[0]
+    return generate_motions_from_prompts([prompt], model, seed, fix_feet)[0]
 
 
 def text_prompts(texts: Sequence[str], T: int = 60, initial_pose: bool = True,
@@ -285,7 +293,7 @@ def text_prompts(texts: Sequence[str], T: int = 60, initial_pose: bool = True,
 
 def text_to_motion(texts, T: int = 60, fps: float = FPS, initial_pose: bool = True,
                    generator: PosesOfTexts | None = None, model=None, seed: int | None = None,
-                   root_path: bool = True):
+                   root_path: bool = True, fix_feet: bool = True):
     """Text(s) -> :class:`Motion` (a list of them for a list of texts), the paper's way (Sec. 2.2).
 
     T: frames, in ``[2, max_frames()]`` (60 = 3 s at 20 fps; up to ``MAX_SECONDS``, window by window);
@@ -293,25 +301,26 @@ def text_to_motion(texts, T: int = 60, fps: float = FPS, initial_pose: bool = Tr
     initial_pose: add the initial pose at frame 0 (default, the paper's choice; Table 3);
     generator: ``list[str] -> (N, 24, 3)`` (default ``load_text2pose().generate``); model: the motion
     model (default ``load_motion_model()``); seed: see :func:`generate_motion`; root_path: see
-    :func:`text_prompts` (on by default: held poses stay in place, steps walk).
+    :func:`text_prompts` (on by default: held poses stay in place, steps walk); fix_feet: see
+    :func:`generate_motion`.
     """
     texts, single = _check_texts(texts)
     model = _model(model)
     T = _check_length(T, model)
     fps = _check_fps(fps, model)
     prompts = text_prompts(texts, T, initial_pose, generator, fps, model.config.window, root_path)
-    motions = generate_motions_from_prompts(prompts, model, seed)
+    motions = generate_motions_from_prompts(prompts, model, seed, fix_feet)
     return motions[0] if single else motions
 
 
 def keys_to_motion(keys: Sequence[tuple[int, object]], T: int = 60, fps: float = FPS, initial_pose: bool = True,
                    generator: PosesOfTexts | None = None, model=None, seed: int | None = None,
-                   root_path: bool = True) -> Motion:
+                   root_path: bool = True, fix_feet: bool = True) -> Motion:
     """``[(frame, text or (24, 3) / (21, 3) pose), ...]`` -> :class:`Motion`.
 
     Texts go through ``generator`` (loaded only when a key is a text). With ``initial_pose`` the initial
     pose goes to frame 0 unless a key is already there: then the user's key is the start. root_path: see
-    :func:`text_prompts`.
+    :func:`text_prompts`; fix_feet: see :func:`generate_motion`.
     """
     model = _model(model)
     T = _check_length(T, model)
@@ -330,7 +339,7 @@ def keys_to_motion(keys: Sequence[tuple[int, object]], T: int = 60, fps: float =
         prompt = with_initial_pose(prompt)
     if root_path:
         prompt = with_root_path(prompt)
-    return generate_motion(prompt, model, seed)
+    return generate_motion(prompt, model, seed, fix_feet)
 
 
 def generate_motions(texts: list[str], T: int = 60, initial_pose: bool = True,

@@ -58,13 +58,18 @@ def test_render_writes_five_views(tmp_path):
 
 
 def test_motion_root_path_on_the_command_line():
-    """15 s of a held pose: the pelvis stays with the root path (the default) and wanders without it."""
-    drift = {}
-    for flag in ((), ("--no-root-path",)):
+    """15 s of a held pose: the pelvis stays with the root path (the default) and wanders without it. The
+    default also stands the body on the floor (feet.clean_feet); ``--no-fix-feet`` keeps the model's own
+    height, which sinks the lowest joint (measured: median -0.10 m for this text)."""
+    drift, floor = {}, {}
+    for flag in ((), ("--no-root-path",), ("--no-fix-feet",)):
         (o,) = _lines(run("motion", "a person squatting down low", "--frames", "301", "--jsonl", *flag))
-        pelvis = np.array(o["joints"])[:, 0, [0, 2]]
+        joints = np.array(o["joints"])
+        pelvis = joints[:, 0, [0, 2]]
         drift[flag] = float(np.linalg.norm(pelvis - pelvis[0], axis=-1).max())
-    assert drift[()] < 0.05 and drift[("--no-root-path",)] > 0.5, drift
+        floor[flag] = float(np.median(joints[..., 1].min(-1)))
+    assert drift[()] < 0.05 and drift[("--no-root-path",)] > 0.5 and drift[("--no-fix-feet",)] < 0.05, drift
+    assert 0.0 <= floor[()] < 0.05 and floor[("--no-fix-feet",)] < -0.03, floor
 
 
 @pytest.mark.parametrize("args,needles", [

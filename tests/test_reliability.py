@@ -239,6 +239,7 @@ def test_demo_and_render_outputs(tmp_path):
     ((b"pose", b"kick", b"--seed", b"7"), ["--seed changes nothing"]),
     ((b"motion", b"kick", b"--method", b"interpolation", b"--seed", b"3"), ["--method oohmg only"]),
     ((b"motion", b"kick", b"--method", b"matching-window", b"--no-root-path"), ["--no-root-path", "--method oohmg only"]),
+    ((b"motion", b"kick", b"--method", b"interpolation", b"--no-fix-feet"), ["--no-fix-feet", "--method oohmg only"]),
     ((b"clip", b"walk", b"--list"), ["not both"]),
     ((b"motion", b"kick", b"--method", b"interpolation", b"--frames", b"100000"), ["at most"]),   # was 55 MB
 ])

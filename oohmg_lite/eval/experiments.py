@@ -40,6 +40,7 @@ import torch
 
 from ..assets import atomic_write
 from ..errors import OohmgError
+from ..feet import CONTACT_HEIGHT_M  # a foot below it is on the floor: what feet.lock_feet keeps still
 from ..motion_features import FPS
 from ..skeleton import FEET, JOINT_INDEX, forward_kinematics
 
@@ -408,7 +409,6 @@ def methods_table(texts: list[str] | None = None, generator=None, config=None, s
 # Printing and the CLI's long version
 
 # ------------------------------------------------------------------------------------ motion completion
-CONTACT_HEIGHT_M = 0.05      # a foot is on the floor below this height (mocap's feet rest at 0.00-0.03 m)
 
 
 def realism_stats(joints: list[torch.Tensor], fps: float = FPS) -> dict:
@@ -549,19 +549,23 @@ def lead_swaps(joints: torch.Tensor, margin: float = 0.03) -> int:
 
 def root_motion_stats(joints: torch.Tensor, fps: float = FPS) -> dict:
     """Where a motion's pelvis goes: ``(T, 24, 3)`` world joints -> ``max_drift_m`` (the farthest it gets
-    from its start along the floor), ``travel_m`` (start to end), ``lead_swaps`` and ``foot_skating_m_s``."""
+    from its start along the floor), ``travel_m`` (start to end), ``lead_swaps``, ``foot_skating_m_s`` and
+    ``floor_m``, the median height of the lowest joint (negative: the body sinks into the floor)."""
     xz = joints[:, 0, [0, 2]]
     return {"max_drift_m": float((xz - xz[0]).norm(dim=-1).max()), "travel_m": float((xz[-1] - xz[0]).norm()),
-            "lead_swaps": lead_swaps(joints), "foot_skating_m_s": realism_stats([joints], fps)["foot_skating_m_s"]}
+            "lead_swaps": lead_swaps(joints), "foot_skating_m_s": realism_stats([joints], fps)["foot_skating_m_s"],
+            "floor_m": float(joints[..., 1].amin(-1).median())}
 
 
-def root_motion_report(model=None, generator=None, seconds: float = 15.0, root_path: bool = True) -> dict:
+def root_motion_report(model=None, generator=None, seconds: float = 15.0, root_path: bool = True,
+                       fix_feet: bool = True) -> dict:
     """Issue 10, section 2, on the held-out motion texts (``load_motion_prompts``): ``seconds``-long motions
     (``text2motion.text_to_motion``), each judged on its pelvis and feet (``root_motion_stats``). A hold
     passes when its pelvis stays within ``HOLD_RADIUS_M`` of its start; a locomotion text when it swaps its
     lead foot at least ``WALK_MIN_SWAPS`` times and travels at least ``WALK_MIN_TRAVEL_M`` (both scaled to
-    15 s). Foot skating stands beside the mocap's own (every clip, ``realism_stats``). Counts come with
-    their 95 % Wilson intervals."""
+    15 s). Foot skating and the lowest joint's height stand beside the mocap's own (every clip,
+    ``realism_stats``). Counts come with their 95 % Wilson intervals. fix_feet: see
+    ``text2motion.generate_motion`` (False: the model's own height and legs)."""
     from .. import data
     from ..motion import load_motion_model
     from ..text2motion import text_to_motion
@@ -570,7 +574,8 @@ def root_motion_report(model=None, generator=None, seconds: float = 15.0, root_p
     fps = model.config.fps
     rows = load_motion_prompts()
     T = int(round(seconds * fps)) + 1
-    motions = text_to_motion([r["text"] for r in rows], T=T, generator=generator, model=model, root_path=root_path)
+    motions = text_to_motion([r["text"] for r in rows], T=T, generator=generator, model=model, root_path=root_path,
+                             fix_feet=fix_feet)
     scale = seconds / 15.0
     out_rows = []
     for r, m in zip(rows, motions):
@@ -584,13 +589,17 @@ def root_motion_report(model=None, generator=None, seconds: float = 15.0, root_p
         k, n = sum(x["pass"] for x in sel), len(sel)
         lo, hi = wilson(k, n)
         summary[kind] = {"passed": k, "n": n, "ci95": [round(lo, 3), round(hi, 3)],
-                         "foot_skating_m_s": round(sum(x["foot_skating_m_s"] for x in sel) / n, 4)}
-    mocap = [realism_stats([forward_kinematics(c.pose, c.trans)], c.fps)["foot_skating_m_s"]
-             for c in (data.resample(cl, fps) for cl in data.load_clips())]
+                         "foot_skating_m_s": round(sum(x["foot_skating_m_s"] for x in sel) / n, 4),
+                         "floor_m": round(sum(x["floor_m"] for x in sel) / n, 4)}
+    clips = [data.resample(cl, fps) for cl in data.load_clips()]
+    mocap = [realism_stats([forward_kinematics(c.pose, c.trans)], c.fps)["foot_skating_m_s"] for c in clips]
     mocap = [v for v in mocap if v == v]  # clips whose feet never rest on the floor have no skating
     summary["mocap_foot_skating_m_s"] = {"min": round(min(mocap), 4), "max": round(max(mocap), 4),
                                          "mean": round(sum(mocap) / len(mocap), 4)}
-    return {"seconds": seconds, "root_path": root_path, "rows": out_rows, "summary": summary,
+    floor = [float(forward_kinematics(c.pose, c.trans)[..., 1].amin(-1).median()) for c in clips]
+    summary["mocap_floor_m"] = {"min": round(min(floor), 4), "max": round(max(floor), 4),
+                                "mean": round(sum(floor) / len(floor), 4)}
+    return {"seconds": seconds, "root_path": root_path, "fix_feet": fix_feet, "rows": out_rows, "summary": summary,
             "criteria": f"hold: pelvis within {HOLD_RADIUS_M} m of its start; locomotion: >= {WALK_MIN_SWAPS} "
                         f"lead swaps and >= {WALK_MIN_TRAVEL_M} m per 15 s"}
 
