@@ -29,7 +29,7 @@ import torch
 from .errors import OohmgError
 from .motion_features import SOLE
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle
-from .skeleton import JOINT_INDEX, PARENTS, forward_kinematics
+from .skeleton import JOINT_INDEX, PARENTS, check_poses, forward_kinematics
 
 CONTACT_HEIGHT_M = 0.05  # a foot is on the floor below this height (the mocap's feet rest at 0.00-0.03 m)
 LEGS = tuple(tuple(JOINT_INDEX[f"{side}_{j}"] for j in ("hip", "knee", "ankle", "foot"))
@@ -37,12 +37,11 @@ LEGS = tuple(tuple(JOINT_INDEX[f"{side}_{j}"] for j in ("hip", "knee", "ankle", 
 
 
 def _check(pose: torch.Tensor, trans: torch.Tensor) -> None:
-    if not (isinstance(pose, torch.Tensor) and pose.dim() == 3 and pose.shape[1:] == (24, 3)):
-        raise OohmgError(f"pose must have shape (T, 24, 3), got {tuple(getattr(pose, 'shape', ()))}")
+    check_poses(pose, "pose", lead="T")
     if not (isinstance(trans, torch.Tensor) and trans.shape == (pose.shape[0], 3)):
         raise OohmgError(f"trans must have shape ({pose.shape[0]}, 3), got {tuple(getattr(trans, 'shape', ()))}")
-    if not (torch.isfinite(pose).all() and torch.isfinite(trans).all()):
-        raise OohmgError("the motion contains NaN or infinite values")
+    if not torch.isfinite(trans).all():
+        raise OohmgError("trans contains NaN or infinite values")
 
 
 def ground(pose: torch.Tensor, trans: torch.Tensor) -> torch.Tensor:

@@ -435,21 +435,20 @@ def render_cached(poses: torch.Tensor, image_size: int, cache_dir,
     tmp = path.with_suffix(".partial.npy")
     if backend == "torch":
         from .render_torch import TorchRenderer
-        renderer = TorchRenderer(image_size)
+        torch_renderer = TorchRenderer(image_size)
+        render, close = (lambda p: torch_renderer.render(p).numpy()), (lambda: None)
     else:
-        renderer = Renderer(image_size)
+        gl_renderer = Renderer(image_size)
+        render, close = (lambda p: gl_renderer.render(p, progress=False)), gl_renderer.close
     shape = (len(poses), NUM_VIEWS, image_size, image_size, 3)
     out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.uint8, shape=shape)
     with tqdm(total=len(poses), desc=f"rendering {len(poses)} poses x {NUM_VIEWS} views at {image_size}px",
               unit="pose") as bar:
         for s in range(0, len(poses), chunk):
-            images = (renderer.render(poses[s:s + chunk]).numpy() if backend == "torch"
-                      else renderer.render(poses[s:s + chunk], progress=False))
-            out[s:s + chunk] = images
+            out[s:s + chunk] = render(poses[s:s + chunk])
             bar.update(len(poses[s:s + chunk]))
     out.flush()
     del out
-    if backend == "pyrender":
-        renderer.close()
+    close()
     tmp.replace(path)
     return np.load(path, mmap_mode="r")

@@ -591,12 +591,12 @@ def root_motion_report(model=None, generator=None, seconds: float = 15.0, root_p
         summary[kind] = {"passed": k, "n": n, "ci95": [round(lo, 3), round(hi, 3)],
                          "foot_skating_m_s": round(sum(x["foot_skating_m_s"] for x in sel) / n, 4),
                          "floor_m": round(sum(x["floor_m"] for x in sel) / n, 4)}
-    clips = [data.resample(cl, fps) for cl in data.load_clips()]
-    mocap = [realism_stats([forward_kinematics(c.pose, c.trans)], c.fps)["foot_skating_m_s"] for c in clips]
+    clips = [forward_kinematics(c.pose, c.trans) for c in (data.resample(cl, fps) for cl in data.load_clips())]
+    mocap = [realism_stats([j], fps)["foot_skating_m_s"] for j in clips]
     mocap = [v for v in mocap if v == v]  # clips whose feet never rest on the floor have no skating
     summary["mocap_foot_skating_m_s"] = {"min": round(min(mocap), 4), "max": round(max(mocap), 4),
                                          "mean": round(sum(mocap) / len(mocap), 4)}
-    floor = [float(forward_kinematics(c.pose, c.trans)[..., 1].amin(-1).median()) for c in clips]
+    floor = [float(j[..., 1].amin(-1).median()) for j in clips]
     summary["mocap_floor_m"] = {"min": round(min(floor), 4), "max": round(max(floor), 4),
                                 "mean": round(sum(floor) / len(floor), 4)}
     return {"seconds": seconds, "root_path": root_path, "fix_feet": fix_feet, "rows": out_rows, "summary": summary,
