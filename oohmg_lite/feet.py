@@ -1,18 +1,21 @@
 """Feet on the floor: two clean-ups of a generated motion's feet (an addition of the kit; the paper has none).
 
 A motion from the masked motion model has the pelvis height it predicts, and legs that it generates
-between key poses. Two things then go wrong that a viewer sees at once (issue 10, measured on the
-held-out motion texts, 15 s each, with the shipped lite weights):
+between key poses. Two things can then go wrong that a viewer sees at once (issue 10, measured on the
+held-out motion texts, 15 s each):
 
-- **the body sinks.** The lowest joint of a generated motion sits 5 to 15 cm *below* the floor (median
-  over frames: -0.05 m for "a person walking forward", -0.16 m for "someone running fast"; the mocap's:
-  +0.02 to +0.04 m). The height is never given to the model (a pose has none), and what it predicts
-  for text-made keys is too low. :func:`ground` lifts every frame whose lowest joint is below ``SOLE``
-  (where the rest pose's soles are) by just that much; a frame above the floor (a jump) is left alone.
+- **the body sinks.** The height is never given to the model (a pose has none). The kit's earlier lite
+  weights predicted one too low for text-made keys: the lowest joint sat 5 to 15 cm *below* the floor
+  (median over frames: -0.05 m for "a person walking forward", -0.16 m for "someone running fast"; the
+  mocap's: +0.02 to +0.04 m). The shipped weights, trained with a loss on joint positions
+  (``MotionConfig.lambda_pos``), stand +0.5 to +3 cm above it. :func:`ground` lifts every frame whose
+  lowest joint is below ``SOLE`` (where the rest pose's soles are) by just that much; a frame above the
+  floor (a jump) is left alone.
 - **the feet slide.** With the root path's pelvis carried by the foot that moves backwards
-  (``text2motion.plant_feet``), that foot is still; but the model puts the front foot down a few frames
-  before it starts moving back, so a foot on the floor skims forward (walks: 0.6-0.9 m/s of foot
-  skating after grounding, the mocap's worst clip 0.73). :func:`lock_feet` keeps a foot that is on the
+  (``text2motion.plant_feet``), that foot is still; but the model may put the front foot down a few frames
+  before it starts moving back, so a foot on the floor skims forward (the earlier weights' walks: 0.6-0.9
+  m/s of foot skating after grounding; the shipped weights' raw walks 0.2-0.6; the mocap's worst clip
+  0.73). :func:`lock_feet` keeps a foot that is on the
   floor where it stands: for each stretch of frames in which a foot is below ``CONTACT_HEIGHT_M``, the
   foot is pinned to where it is slowest in that stretch, and the leg reaches it by two-bone inverse
   kinematics (hip and knee turn, the foot keeps its orientation in the world), faded in and out over

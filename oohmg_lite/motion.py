@@ -53,7 +53,10 @@ root is stood up; give its root (a ``(24, 3)`` key, ``prompts.Key.use_root``) to
 (8) Options measured against interpolation on that set (issue 10, notebook 04 section 7): ``cubic_base``
 (a Catmull-Rom base), ``residual_gate`` (the residual times ``key_bump``: exact keys, a smooth
 departure), ``lambda_residual`` (a penalty on the residual, so it moves off the base only where that
-pays), ``p_vel`` (root velocities as a key channel at the keys); ``lite()`` has the gate and the penalty.
+pays), ``p_vel`` (root velocities as a key channel at the keys), ``lambda_pos`` (a loss on the body's
+joint positions in metres, beside the one on normalised features), ``p_mix`` (each arm and the torso of a
+sample from another crop: body-part mixing); ``lite()`` has the gate, the penalty, the cubic base, the
+position loss and the mixing.
 (9) Root paths (the prompts' ``root_velocity``, ``prompts.with_root_path``): ``p_vel_track`` gives a
 sample's root velocities at every frame, and ``generate`` keeps given velocities exactly; ``p_hold`` makes
 a sample come to rest on (or start from) a frame a person could hold, root velocity 0 -- no clip of the
@@ -121,6 +124,8 @@ class MotionConfig:
     p_vel_track: float = 0.0     # probability that a sample gives its root velocities at every frame (a root path)
     p_hold: float = 0.0          # probability that a sample comes to rest (or starts from rest) on one of its frames
     loop_frames: int = 0         # cyclic clips (walk, run, ...) repeated to at least this many frames; 0: as they are
+    lambda_pos: float = 0.0      # weight of the body's joint position error (metres, forward kinematics)
+    p_mix: float = 0.0           # probability that each arm and the torso of a sample come from another crop
     seed: int = 0
 
     @classmethod
@@ -129,12 +134,15 @@ class MotionConfig:
 
     @classmethod
     def lite(cls, vae: bool = False) -> "MotionConfig":
-        """About 10-15 minutes on one busy CPU core; 2.4 MB of weights.
+        """About 38 minutes on one busy CPU core (8000 steps of 32); 2.4 MB of weights.
 
         The generator is regularised for 15 clips: five speeds (0.7-1.4x), dropout 0.15, weight decay, a
         velocity loss, dense keys in 80 % of the samples (every 2-30 frames), the residual gated to 0 at
-        the keys and penalised between them (``residual_gate``, ``lambda_residual``: exact keys, and level
-        with interpolation at 20-30 frames, notebook 04 section 7), root paths, holds and looped cycles
+        the keys and penalised between them (``residual_gate``, ``lambda_residual``: exact keys), a
+        Catmull-Rom base (``cubic_base``), a loss on the joints' positions (``lambda_pos``: what completion
+        is judged on) and each arm and the torso taken from another crop half the time (``p_mix``: new
+        combinations of the parts' movements; with these three it is better than interpolation at 5
+        frames and level from 20 up, notebook 04 section 7), root paths, holds and looped cycles
         (``p_vel_track``, ``p_hold``, ``loop_frames``: what the prompts' root path needs, notebook 04
         section 6b), and three whole clips held out (``val_clips``: each has a relative left in training --
         dance_a, getup_facedown, kick and spin -- so the held-out error measures generalisation, not a
@@ -142,11 +150,12 @@ class MotionConfig:
         if vae:
             return cls(vae=True, hidden=128, layers=2, heads=4, latent_dim=32, steps=3000, batch_size=16,
                        lr=5e-4, p_zero_latent=0.0, key_weight=1.0, min_len=16)
-        return cls(hidden=128, layers=2, heads=4, latent_dim=32, steps=4000, batch_size=16, lr=5e-4,
+        return cls(hidden=128, layers=2, heads=4, latent_dim=32, steps=8000, batch_size=32, lr=5e-4,
                    dropout=0.15, weight_decay=0.01, p_zero_latent=0.1, key_weight=4.0, min_len=8,
                    speeds=(0.7, 0.85, 1.0, 1.2, 1.4), val_clips=("dance_b", "getup_faceup", "spinkick"),
                    input_noise=0.0, lambda_vel=1.0, p_dense=0.8, max_dense_gap=30, p_root_tilted=1.0,
-                   residual_gate=True, lambda_residual=1.0, p_vel_track=0.5, p_hold=0.3, loop_frames=120)
+                   residual_gate=True, lambda_residual=1.0, p_vel_track=0.5, p_hold=0.3, loop_frames=120,
+                   lambda_pos=5.0, p_mix=0.5, cubic_base=True)
 
     @classmethod
     def quick(cls, vae: bool = False) -> "MotionConfig":

@@ -111,6 +111,32 @@ def _hold(x: torch.Tensor, L: int, still: torch.Tensor, gen: torch.Generator) ->
     return True
 
 
+def _channels(joints) -> torch.Tensor:
+    return torch.cat([torch.arange(6 * (j - 1), 6 * j) for j in joints])
+
+
+# Body parts that ``_mix_parts`` takes from other crops (SMPL joint numbers): each arm from the collar to
+# the wrist, and the spine with the neck and head. The legs stay, with the root channels they move.
+PARTS = {"left arm": _channels((13, 16, 18, 20)), "right arm": _channels((14, 17, 19, 21)),
+         "torso": _channels((3, 6, 9, 12, 15))}
+
+
+def _mix_parts(x: torch.Tensor, seqs: list[torch.Tensor], weights: torch.Tensor, L: int, p: float,
+               gen: torch.Generator) -> None:
+    """Give the crop ``x[:L]``, each with probability ``p``, the left arm, right arm and torso of an
+    ``L``-frame crop of another sequence (one drawn per part; a part stays when the one drawn is shorter):
+    the arms of a punch on the legs of a walk. Fifteen clips show few combinations of what the body's parts
+    do; a completion learnt from them should not hang on one (notebook 04, section 7)."""
+    for cols in PARTS.values():
+        if float(torch.rand(1, generator=gen)) >= p:
+            continue
+        other = seqs[int(torch.multinomial(weights, 1, generator=gen))]
+        if len(other) < L:
+            continue
+        a = int(torch.randint(0, len(other) - L + 1, (1,), generator=gen))
+        x[:L, cols] = other[a:a + L, cols]
+
+
 def make_batch_fn(seqs: list[torch.Tensor], config: MotionConfig):
     """``batch_fn(step, B, generator) -> {"x", "pad", "known", "zero_latent"}`` for ``train.fit``: random
     crops of 16..60 frames (padded to ``window``), and random key-frame masks."""
@@ -135,6 +161,8 @@ def make_batch_fn(seqs: list[torch.Tensor], config: MotionConfig):
             L = hi if torch.rand(1, generator=gen) < 0.5 else int(torch.randint(lo, hi + 1, (1,), generator=gen))
             start = int(torch.randint(0, len(s) - L + 1, (1,), generator=gen))
             x[b, :L] = s[start:start + L]
+            if config.p_mix > 0:
+                _mix_parts(x[b], seqs, weights, L, config.p_mix, gen)
             pad[b, :L] = False
             if still is not None and torch.rand(1, generator=gen) < config.p_hold:
                 # a held sample always gives its root path: velocity 0 is what says "stay"
@@ -171,7 +199,7 @@ def make_batch_fn(seqs: list[torch.Tensor], config: MotionConfig):
 
 def motion_loss(model: nn.Module, batch: dict, lambda_kl: float, key_weight: float = 1.0,
                 lambda_vel: float = 0.0, input_noise: float = 0.0,
-                lambda_residual: float = 0.0) -> tuple[torch.Tensor, dict]:
+                lambda_residual: float = 0.0, lambda_pos: float = 0.0) -> tuple[torch.Tensor, dict]:
     """Weighted MSE over the real frames (normalised units; key frames count ``key_weight`` times, so
     that the motion passes through its prompt) + ``lambda_vel`` * MSE of the frame-to-frame differences
     (a jittery motion can sit close to every frame and still move wrongly between them) + ``lambda_kl``
@@ -199,6 +227,11 @@ def motion_loss(model: nn.Module, batch: dict, lambda_kl: float, key_weight: flo
         r = ((out["residual"][..., :ROOT.stop] ** 2).mean(-1) * real).sum() / real.sum()
         loss = loss + lambda_residual * r
         logs["residual"] = r.detach()
+    if lambda_pos > 0:  # what completion is judged on: where the joints are (metres), not rotation entries
+        keep = ~batch["pad"]  # padded frames hold no rotation to take apart
+        pos = body_error(inner.denormalise(out["pred"])[keep], batch["x"][keep]).mean()
+        loss = loss + lambda_pos * pos
+        logs["pos"] = pos.detach()
     return loss, logs
 
 
@@ -271,7 +304,7 @@ def train_motion(config: MotionConfig | None = None, quick: bool = False, out: s
     model.set_normalisation(torch.cat(seqs["train"]))
     hist = train.fit(model, make_batch_fn(seqs["train"], config),
                      lambda m, b: motion_loss(m, b, config.lambda_kl, config.key_weight, config.lambda_vel,
-                                              config.input_noise, config.lambda_residual),
+                                              config.input_noise, config.lambda_residual, config.lambda_pos),
                      steps=config.steps, lr=config.lr, batch_size=config.batch_size, grad_clip=1.0,
                      weight_decay=config.weight_decay,
                      ckpt_path=ckpt_path, config=config, progress=progress, seed=config.seed,

@@ -59,8 +59,10 @@ def test_render_writes_five_views(tmp_path):
 
 def test_motion_root_path_on_the_command_line():
     """15 s of a held pose: the pelvis stays with the root path (the default) and wanders without it. The
-    default also stands the body on the floor (feet.clean_feet); ``--no-fix-feet`` keeps the model's own
-    height, which sinks the lowest joint (measured: median -0.10 m for this text)."""
+    default also stands the body on the floor (feet.clean_feet: no frame's lowest joint below the sole);
+    ``--no-fix-feet`` keeps the model's own height, which (since the position loss, notebook 04 section 7)
+    stands near the floor by itself (measured: median +0.016 m for this text; the earlier weights sank to
+    -0.10 m)."""
     drift, floor = {}, {}
     for flag in ((), ("--no-root-path",), ("--no-fix-feet",)):
         (o,) = _lines(run("motion", "a person squatting down low", "--frames", "301", "--jsonl", *flag))
@@ -69,7 +71,8 @@ def test_motion_root_path_on_the_command_line():
         drift[flag] = float(np.linalg.norm(pelvis - pelvis[0], axis=-1).max())
         floor[flag] = float(np.median(joints[..., 1].min(-1)))
     assert drift[()] < 0.05 and drift[("--no-root-path",)] > 0.5 and drift[("--no-fix-feet",)] < 0.05, drift
-    assert 0.0 <= floor[()] < 0.05 and floor[("--no-fix-feet",)] < -0.03, floor
+    from oohmg_lite.feet import SOLE
+    assert SOLE - 1e-3 <= floor[()] < 0.05 and -0.03 < floor[("--no-fix-feet",)] < SOLE - 2e-3, floor
 
 
 @pytest.mark.parametrize("args,needles", [

@@ -139,9 +139,11 @@ def test_realism_stats_on_known_motions():
 
 
 def test_completion_report_on_the_held_out_clips(tmp_path):
-    """Measured with the shipped lite motion model (metres, gaps 5/10/20/30): model 0.051/0.084/0.117/0.137,
-    interpolation 0.037/0.074/0.116/0.142 -- the model loses up to 20 frames and wins by 4 % at 30, not the
-    15 % issue 10 asks (notebook 04 says why); its keys are exact (the gated residual)."""
+    """Measured with the shipped lite motion model (metres, gaps 5/10/20/30): model 0.035/0.082/0.117/0.135,
+    interpolation 0.037/0.074/0.116/0.142 -- the model wins by 5 % at 5 and 30 frames, loses by 11 % at 10
+    and is level at 20, not the 15 % lead issue 10 asks (notebook 04 says why); its keys are exact (the gated
+    residual). On the clips it was trained on it is 10-22 % better than interpolation at every gap
+    (measured 0.90/0.88/0.78/0.82): what it learns does not carry to the clips it never saw."""
     rep = ex.run_experiment("completion", out=tmp_path / "c.json", progress=False)
     rows = {r["gap"]: r for r in rep["rows"]}
     assert sorted(rows) == [5, 10, 20, 30]
@@ -159,6 +161,10 @@ def test_completion_report_on_the_held_out_clips(tmp_path):
     for g, r in rows.items():
         assert 0.85 < r["cubic_m"] / r["interpolation_m"] < 1.1 and 0 <= r["model_key_m"] < 0.05
     assert rows[5]["cubic_m"] < 0.95 * rows[5]["interpolation_m"]
+    seen = rep["trained_clips"]
+    assert len(seen["clips"]) == 24 and not {"dance_b", "getup_faceup", "spinkick"} & set(seen["clips"])
+    for r in seen["rows"]:  # what the model learnt: better than the line on its own clips, at every gap
+        assert r["model_over_interpolation"] < 0.95, r
     saved = json.loads((tmp_path / "c.json").read_text())
     assert saved["rows"] == rep["rows"] and saved["realism"]["mocap"] == mocap
     assert saved["command"].startswith("python -m oohmg_lite experiment completion")

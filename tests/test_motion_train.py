@@ -59,17 +59,64 @@ def test_shipped_model_completes_held_out_clips(seqs):
 
 
 # Measured with the shipped model (see the report); thresholds leave room for a retrain of equal quality.
-VAL_KEY_MAX = 0.05                                          # measured 0.037
-VAL_3KEYS_MAX = 0.20                                        # measured 0.174 (interpolation 0.150)
-GAP_MAX = {5: 0.11, 10: 0.15, 20: 0.19, 30: 0.21}           # measured 0.089, 0.125, 0.167, 0.179
-# Not yet better than interpolating on unseen clips (interpolation: 0.034, 0.066, 0.117, 0.151 m): the
-# ratio is what a better model should bring down (measured 2.6, 1.9, 1.4, 1.2).
-GAP_VS_INTERP = {5: 3.2, 10: 2.3, 20: 1.7, 30: 1.4}
+VAL_KEY_MAX = 0.05                                          # measured 0.000 (the gated residual keeps keys)
+VAL_3KEYS_MAX = 0.16                                        # measured 0.131 (interpolation 0.150)
+GAP_MAX = {5: 0.045, 10: 0.10, 20: 0.14, 30: 0.16}          # measured 0.032, 0.078, 0.119, 0.135
+# On these 60-frame windows of unseen clips the model is level with interpolating (interpolation: 0.034,
+# 0.066, 0.117, 0.151 m): measured 0.95, 1.18, 1.02, 0.90 of it. A better model brings the ratios down;
+# the earlier weights (no position loss, no part mixing) measured 1.51, 1.21, 1.04, 0.97.
+GAP_VS_INTERP = {5: 1.15, 10: 1.35, 20: 1.15, 30: 1.05}
 
 
 def model_meta():
     from oohmg_lite.train import read_weights
     return read_weights(motion.MOTION_ASSET)["meta"]
+
+
+def test_mixed_parts_come_from_other_crops():
+    """``p_mix``: each arm and the torso of a crop are, with that probability, another crop's; the legs and
+    the root channels (what the legs move) stay the crop's own."""
+    a, b = torch.zeros(20, mf.NUM_FEATURES), torch.ones(30, mf.NUM_FEATURES)
+    x = a.clone()
+    mt._mix_parts(x, [b], torch.ones(1), 20, 1.0, torch.Generator().manual_seed(0))
+    swapped = torch.zeros(mf.NUM_FEATURES, dtype=torch.bool)
+    for cols in mt.PARTS.values():
+        swapped[cols] = True
+    assert int(swapped.sum()) == 6 * 13                       # 4 + 4 arm joints and 5 of the spine and head
+    assert bool((x[:, swapped] == 1).all()) and bool((x[:, ~swapped] == 0).all())
+    assert not swapped[mf.ROOT].any() and not swapped[mf.HEIGHT] and not swapped[mf.VEL].any()
+    legs = torch.cat([torch.arange(6 * (j - 1), 6 * j) for j in (1, 2, 4, 5, 7, 8, 10, 11)])
+    assert not swapped[legs].any()
+    y = a.clone()
+    mt._mix_parts(y, [b], torch.ones(1), 20, 0.0, torch.Generator().manual_seed(0))
+    assert bool((y == 0).all())                               # p = 0: nothing moves
+    z = a.clone()
+    mt._mix_parts(z, [b[:10]], torch.ones(1), 20, 1.0, torch.Generator().manual_seed(0))
+    assert bool((z == 0).all())                               # a sequence shorter than the crop gives nothing
+
+
+def test_position_loss_is_the_body_error_of_real_frames(seqs):
+    """``lambda_pos``: the loss adds the body's mean joint position error in metres (what completion is
+    judged on), over the real frames only: zero-padded frames hold no rotation and must not make NaNs."""
+    torch.manual_seed(0)
+    cfg = motion.MotionConfig.quick()
+    model = motion.MaskedMotionModel(cfg)
+    model.set_normalisation(torch.cat(seqs["train"]))
+    batch = mt.make_batch_fn(seqs["train"], cfg)(0, 8, torch.Generator().manual_seed(0))
+    assert bool(batch["pad"].any())                           # some crops are padded
+    batch["zero_latent"][:] = True                            # z = 0: the same prediction on every call
+    model.eval()
+    loss0, logs0 = mt.motion_loss(model, batch, 0.0)
+    loss, logs = mt.motion_loss(model, batch, 0.0, lambda_pos=5.0)
+    assert "pos" not in logs0 and torch.isfinite(loss)
+    assert float((loss - loss0).detach()) == pytest.approx(5.0 * float(logs["pos"]), rel=1e-4)
+    with torch.no_grad():
+        out = model(model.normalise(batch["x"]), batch["known"], batch["pad"], batch["zero_latent"])
+    keep = ~batch["pad"]
+    want = mf.body_error(model.denormalise(out["pred"])[keep], batch["x"][keep]).mean()
+    assert float(logs["pos"]) == pytest.approx(float(want), rel=1e-4) and 0.01 < float(want) < 1.0
+    loss.backward()
+    assert all(torch.isfinite(p.grad).all() for p in model.parameters() if p.grad is not None)
 
 
 def test_mean_acceleration():

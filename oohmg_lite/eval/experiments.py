@@ -438,15 +438,16 @@ def realism_stats(joints: list[torch.Tensor], fps: float = FPS) -> dict:
             "foot_contact_fraction": float(c.mean()), "jitter_m_s3": float(k.mean()), "frames": int(len(a) + 2 * len(acc))}
 
 
-def heldout_clips(model=None) -> tuple[list[str], list[torch.Tensor]]:
+def heldout_clips(model=None, trained: bool = False) -> tuple[list[str], list[torch.Tensor]]:
     """The motion model's held-out clips (``config.val_clips``) and their mirrors, whole, at its fps:
-    names and ``(T, 136)`` features."""
+    names and ``(T, 136)`` features. ``trained=True``: the other clips instead, those it learnt from."""
     from .. import data
     from ..motion import load_motion_model, to_features
     model = model or load_motion_model()
     c = model.config
     names, feats = [], []
-    for clip in data.load_clips(list(c.val_clips)):
+    chosen = [n for n in data.list_clips() if n not in c.val_clips] if trained else list(c.val_clips)
+    for clip in data.load_clips(chosen):
         for cc in (clip, data.mirror_clip(clip)):
             r = data.resample(cc, c.fps)
             names.append(cc.name)
@@ -455,7 +456,7 @@ def heldout_clips(model=None) -> tuple[list[str], list[torch.Tensor]]:
 
 
 @torch.no_grad()
-def completion_report(model=None, gaps=(5, 10, 20, 30)) -> dict:
+def completion_report(model=None, gaps=(5, 10, 20, 30), trained: bool = False) -> dict:
     """The motion model against interpolation on the whole held-out clips and their mirrors (issue 10,
     supplementary Sec. 1's "pretrained motion generator" as a completer): a key frame every ``gap`` frames
     and the last, the body (21 joints and root tilt) known there, latent 0; longer clips window by window
@@ -466,6 +467,8 @@ def completion_report(model=None, gaps=(5, 10, 20, 30)) -> dict:
     ``interpolation_m`` (linear, what the generator's residual starts from unless ``cubic_base``) and
     ``cubic_m`` (Catmull-Rom through the same keys, ``motion.interpolate_known(cubic=True)``).
     ``model_key_m``: the model's error at the keys themselves (0 when it reproduces its prompt).
+    ``trained=True``: the same test on the clips the model was trained on (at speed 1): what it learnt,
+    against what it carries to motions it never saw.
 
     Returns ``{"rows": [{"gap", "model_m", "interpolation_m", "cubic_m", "model_over_interpolation",
     "model_key_m", "frames"}], "realism": {"mocap": ..., "gap<g>": {"model": ..., "interpolation": ...,
@@ -476,7 +479,7 @@ def completion_report(model=None, gaps=(5, 10, 20, 30)) -> dict:
                          interpolate_known, lerp_feature_keys, load_motion_model)
     model = model or load_motion_model()
     fps = model.config.fps
-    names, clips = heldout_clips(model)
+    names, clips = heldout_clips(model, trained)
     rows, realism = [], {"mocap": realism_stats([feature_joints(f, fps) for f in clips], fps)}
     for g in gaps:
         err = {"model": [], "interpolation": [], "cubic": [], "key": []}
@@ -659,8 +662,9 @@ def run_experiment(name: str, config="lite", out: str | Path | None = None, prog
     extra = {}
 
     def completion():
-        rep = completion_report()
-        extra["completion"] = {"realism": rep["realism"], "clips": rep["clips"], "metric": rep["metric"]}
+        rep, seen = completion_report(), completion_report(trained=True)
+        extra["completion"] = {"realism": rep["realism"], "clips": rep["clips"], "metric": rep["metric"],
+                               "trained_clips": {"clips": seen["clips"], "rows": seen["rows"]}}
         return rep["rows"]
     fns["completion"] = completion
 
