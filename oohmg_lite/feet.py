@@ -69,10 +69,21 @@ def _runs(on: torch.Tensor) -> list[tuple[int, int]]:
     return out
 
 
-def _pins(foot: torch.Tensor, contact: float, blend: int) -> tuple[torch.Tensor, torch.Tensor]:
+def _smoothstep(s: torch.Tensor) -> torch.Tensor:
+    s = s.clamp(0, 1)
+    return s * s * (3 - 2 * s)
+
+
+def _pins(foot: torch.Tensor, contact: float, blend: int, keys=()) -> tuple[torch.Tensor, torch.Tensor]:
     """One foot's world positions ``(T, 3)`` -> ``(weight (T,), pin (T, 2))``: for every stretch on the
     floor (at least two frames below ``contact``), the floor position where the foot is slowest, with
-    weight 1 on the stretch and a smoothstep fade over ``blend`` frames either side."""
+    weight 1 on the stretch and a smoothstep fade over ``blend`` frames either side.
+
+    ``keys``: frames whose pose the prompt gives. A stretch that holds keys is pinned where the foot is at
+    its key instead, so that the key's legs stay as asked; one that holds several is cut halfway between
+    each two, each part pinned at its own key, and the weight dips to 0 at each cut over ``blend`` frames,
+    so that the foot moves from one key's place to the next's there instead of jumping. A key off the
+    stretch but within its fade gets a dip to 0 too."""
     T = len(foot)
     weight, pin = torch.zeros(T, dtype=foot.dtype), foot[:, [0, 2]].clone()
     speed = torch.cat([foot[1:, [0, 2]] - foot[:-1, [0, 2]], foot.new_zeros(1, 2)]).norm(dim=-1)
@@ -80,13 +91,20 @@ def _pins(foot: torch.Tensor, contact: float, blend: int) -> tuple[torch.Tensor,
     for a, b in _runs(foot[:, 1] < contact):
         if b == a:
             continue
-        k = a + int(speed[a:b].argmin())       # the last frame's speed is to the next frame: not in the run
-        d = torch.clamp(torch.maximum(a - t, t - b), min=0) / (blend + 1)
-        s = (1 - d).clamp(0, 1)
-        w = s * s * (3 - 2 * s)                  # 1 on the run, fading to 0 ``blend + 1`` frames away
+        w = _smoothstep(1 - torch.clamp(torch.maximum(a - t, t - b), min=0) / (blend + 1))
+        inside = [k for k in keys if a <= k <= b]
+        # the last frame's speed is to the next frame: not in the run
+        anchors = inside or [a + int(speed[a:b].argmin())]
+        cuts = [(k0 + k1 + 1) // 2 for k0, k1 in zip(anchors, anchors[1:])]   # part i starts at cuts[i - 1]
+        part = torch.bucketize(t, torch.tensor(cuts, dtype=t.dtype), right=True) if cuts else torch.zeros(T, dtype=torch.long)
+        for c in cuts:   # frames c - 1 and c keep the foot where the model put it; ``blend`` frames to full weight
+            w = w * _smoothstep((torch.abs(t - (c - 0.5)) - 0.5) / max(blend, 1))
+        for k in keys:   # a key just off the stretch, within its fade, keeps its leg too
+            if not a <= k <= b:
+                w = w * _smoothstep(torch.abs(t - k) / max(blend, 1))
         take = w > weight
         weight = torch.where(take, w, weight)
-        pin[take] = foot[k, [0, 2]]
+        pin[take] = foot[torch.tensor(anchors)[part[take]]][:, [0, 2]]
     return weight, pin
 
 
@@ -117,16 +135,17 @@ def _two_bone(H, K, A, target, knee_axis):
 
 
 def lock_feet(pose: torch.Tensor, trans: torch.Tensor, contact: float = CONTACT_HEIGHT_M,
-              blend: int = 3) -> torch.Tensor:
+              blend: int = 3, keys=()) -> torch.Tensor:
     """``pose (T, 24, 3)``, ``trans (T, 3)`` -> ``pose`` whose feet stay put while on the floor (below
     ``contact`` for two frames or more), by two-bone IK of each leg; see the module's note. The pelvis
-    and everything above it are unchanged; a foot off the floor (or whose fade weight is 0) too."""
+    and everything above it are unchanged; a foot off the floor (or whose fade weight is 0) too.
+    ``keys``: the prompt's key frames, whose legs stay as they are (``_pins``)."""
     _check(pose, trans)
     R = axis_angle_to_matrix(pose)
     J, G = forward_kinematics(R, trans, return_transforms=True)
     R = R.clone()
     for hip, knee, ankle, foot in LEGS:
-        w, pin = _pins(J[:, foot], contact, blend)
+        w, pin = _pins(J[:, foot], contact, blend, keys)
         m = w > 0
         if not bool(m.any()):
             continue
@@ -143,7 +162,8 @@ def lock_feet(pose: torch.Tensor, trans: torch.Tensor, contact: float = CONTACT_
     return matrix_to_axis_angle(R)
 
 
-def clean_feet(pose: torch.Tensor, trans: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """:func:`ground` then :func:`lock_feet`: ``(pose, trans)`` -> ``(pose, trans)``."""
+def clean_feet(pose: torch.Tensor, trans: torch.Tensor, keys=()) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`ground` then :func:`lock_feet` (``keys``: the prompt's key frames, whose legs stay as asked):
+    ``(pose, trans)`` -> ``(pose, trans)``."""
     trans = ground(pose, trans)
-    return lock_feet(pose, trans), trans
+    return lock_feet(pose, trans, keys=keys), trans

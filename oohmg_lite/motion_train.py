@@ -203,7 +203,10 @@ def motion_loss(model: nn.Module, batch: dict, lambda_kl: float, key_weight: flo
     """Weighted MSE over the real frames (normalised units; key frames count ``key_weight`` times, so
     that the motion passes through its prompt) + ``lambda_vel`` * MSE of the frame-to-frame differences
     (a jittery motion can sit close to every frame and still move wrongly between them) + ``lambda_kl``
-    * KL(q(z|x) || N(0, I)). ``input_noise``: see ``MaskedMotionModel.forward``."""
+    * KL(q(z|x) || N(0, I)) + ``lambda_residual`` * the body's mean squared residual + ``lambda_pos`` * the
+    body's mean joint position error in metres (``body_error``: what completion is judged on; normalised
+    rotation entries weigh a hip and a wrist alike, positions do not). ``input_noise``: see
+    ``MaskedMotionModel.forward``."""
     inner = model.module if isinstance(model, nn.parallel.DistributedDataParallel) else model
     x = inner.normalise(batch["x"])
     if input_noise > 0:

@@ -241,7 +241,7 @@ def generate_motions_from_prompts(prompts: Sequence[PosePrompt], model=None, see
         for j, i in enumerate(idx):
             p, t = pose[j], trans[j]
             if fix_feet and prompts[i].root_velocity is not None:  # feet on the floor, kept still there
-                p, t = clean_feet(p, t)
+                p, t = clean_feet(p, t, keys=sorted(prompts[i].keys))
             out[i] = Motion(p, t, fps, prompts[i])
     return out
 

@@ -181,19 +181,19 @@ def test_clip_root_speeds_say_the_data_never_holds_still():
 
 def test_root_motion_report_holds_stay_and_steps_walk(tmp_path):
     """Issue 10 §2 on the 28 held-out motion texts with the shipped models, 15 s each. Measured: all 16
-    held poses keep their pelvis in place (max drift 0.00 m) and 7 of the 12 locomotion texts walk
-    (19-36 lead swaps, 12.6-15.6 m); 4 texts' generated poses are not steps, so they hold, and one walks
-    with too few lead swaps. With ``feet.clean_feet`` the mean foot skating is 0.002 m/s (holds) and 0.003
-    (locomotion) against the mocap clips' 0.03-0.73, and the lowest joint stands at 0.03-0.04 m (the
-    mocap's mean 0.03; without the clean-up -0.08 and -0.05 m)."""
+    held poses keep their pelvis in place (max drift 0.00 m) and 8 of the 12 locomotion texts walk
+    (19-42 lead swaps, 12.2-14.4 m); 4 texts' generated poses are not steps, so they hold. With
+    ``feet.clean_feet`` the mean foot skating is 0.03 m/s (holds) and 0.11 (locomotion) against the mocap
+    clips' 0.03-0.73, and the lowest joint stands at 0.025 m (the mocap's mean 0.03; without the clean-up
+    0.015 and 0.021 m; the earlier motion weights sank to -0.08 and -0.05 m)."""
     rep = ex.run_experiment("root-motion", out=tmp_path / "r.json", progress=False)
     s = rep["summary"]
     assert s["hold"]["n"] == 16 and s["locomotion"]["n"] == 12
-    assert s["hold"]["passed"] >= 15 and s["locomotion"]["passed"] >= 6
+    assert s["hold"]["passed"] >= 15 and s["locomotion"]["passed"] >= 7
     assert s["hold"]["ci95"][0] <= s["hold"]["passed"] / 16 <= s["hold"]["ci95"][1]
     mocap = s["mocap_foot_skating_m_s"]
     assert 0.0 < mocap["min"] < mocap["mean"] < mocap["max"] < 1.0
-    assert s["hold"]["foot_skating_m_s"] < mocap["max"] and s["locomotion"]["foot_skating_m_s"] < mocap["max"]
+    assert s["hold"]["foot_skating_m_s"] < mocap["mean"] and s["locomotion"]["foot_skating_m_s"] < mocap["mean"]
     floor = s["mocap_floor_m"]
     assert -0.01 < floor["min"] < floor["mean"] < floor["max"] < 0.1
     assert all(0.02 < s[k]["floor_m"] < floor["max"] for k in ("hold", "locomotion"))   # on the floor, not in it

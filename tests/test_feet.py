@@ -76,6 +76,29 @@ def test_lock_feet_stops_a_sliding_foot_and_touches_nothing_else():
                                   atol=1e-5)
 
 
+def test_lock_feet_keeps_the_legs_of_key_frames():
+    """A prompt's key frames keep their legs: a stretch on the floor that holds keys is pinned where the
+    foot is at each key (cut halfway between two keys, the weight dipping to 0 at the cut), not where it is
+    slowest. Before this, a stand at frame 0 followed by a squat had its frame-0 feet moved 0.44 m (the
+    playground test). Between the keys the feet are still held, but where the glide moved a key's foot
+    the foot must travel from one key's place to the next: mean foot skating 0.016 m a frame with keys at
+    the start, middle and end, against 0.025 unlocked (and under 0.0005 locked without keys)."""
+    pose, trans = _walk()
+    trans = feet.ground(pose, trans)
+    glide = trans.clone()
+    glide[:, 2] += 0.5 * torch.arange(len(pose)) / 20.0
+    before = forward_kinematics(pose, glide)
+    keys = [0, len(pose) // 2, len(pose) - 1]
+    free, kept = feet.lock_feet(pose, glide), feet.lock_feet(pose, glide, keys=keys)
+    moved = (forward_kinematics(free, glide) - before)[keys].norm(dim=-1).amax()
+    assert float(moved) > 0.01                               # without keys the key frames' feet are moved ...
+    after = forward_kinematics(kept, glide)
+    assert float((after - before)[keys].norm(dim=-1).amax()) < 1e-3   # ... with them, they stay
+    assert float(_skating(after).mean()) < 0.75 * float(_skating(before).mean())
+    w, _ = feet._pins(before[:, feet.LEGS[0][3]], feet.CONTACT_HEIGHT_M, 3, keys)
+    assert 0 <= float(w.min()) and float(w.max()) <= 1
+
+
 def test_clean_feet_of_a_still_motion_is_nearly_nothing():
     pose, trans = _walk()
     still_pose = pose[:1].expand(30, -1, -1).clone()

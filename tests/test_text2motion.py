@@ -337,9 +337,10 @@ def test_held_and_walking_texts_over_15_seconds(model, bank):
     root path wanders (the model alone moves the root at the data's mean speed); a step text walks with
     alternating feet (>= 8 lead swaps, >= 3 m; measured on the held-out texts 19-36 swaps, 12.6-15.6 m) and its
     feet do not slide beyond the mocap's own range (mean foot skating under 0.73 m/s, the mocap's worst
-    clip; with ``feet.clean_feet`` the held-out walks measure under 0.02), standing on the floor (the
+    clip; with ``feet.clean_feet`` the held-out walks measure 0.06-0.29), standing on the floor (the
     lowest joint's median height at most 3 cm above ``SOLE``, and never below it); without the clean-up
-    its feet slide (measured: 0.61 m/s of foot skating against 0.001)."""
+    its feet slide more (measured: 0.52 m/s of foot skating against 0.09: the clean-up keeps the legs of
+    the walk's keys, every half step, as they are, and pins the feet between them)."""
     from oohmg_lite.eval.experiments import lead_swaps, root_motion_stats
     held = bank[0:1]
     step = _step_pose()[None]
@@ -355,11 +356,12 @@ def test_held_and_walking_texts_over_15_seconds(model, bank):
     assert lead_swaps(walk.joints()) == st["lead_swaps"]
     assert st["foot_skating_m_s"] < 0.73, st
     from oohmg_lite.motion_features import SOLE
-    assert SOLE - 1e-4 < st["floor_m"] < SOLE + 0.03, st         # measured 0.040 m; the mocap's clips 0.00-0.09
+    assert SOLE - 1e-4 < st["floor_m"] < SOLE + 0.03, st         # measured 0.031 m; the mocap's clips 0.00-0.09
     raw = t2m.text_to_motion("walking", T=301, generator=lambda t: step, model=model, fix_feet=False)
     assert torch.equal(raw.trans[:, [0, 2]], walk.trans[:, [0, 2]])      # the clean-up moves no pelvis sideways
     rs = root_motion_stats(raw.joints())
-    assert rs["floor_m"] <= st["floor_m"] + 1e-6 and rs["foot_skating_m_s"] > 10 * st["foot_skating_m_s"], rs
+    assert st["foot_skating_m_s"] < 0.15, st
+    assert rs["floor_m"] <= st["floor_m"] + 1e-6 and rs["foot_skating_m_s"] > 3 * st["foot_skating_m_s"], rs
 
 
 def test_plant_feet_keeps_the_supporting_foot_still():
