@@ -17,8 +17,9 @@ held-out motion texts, 15 s each):
   m/s of foot skating after grounding; the shipped weights' raw walks 0.2-0.6; the mocap's worst clip
   0.73). :func:`lock_feet` keeps a foot that is on the
   floor where it stands: for each stretch of frames in which a foot is below ``CONTACT_HEIGHT_M``, the
-  foot is pinned to where it is slowest in that stretch, and the leg reaches it by two-bone inverse
-  kinematics (hip and knee turn, the foot keeps its orientation in the world), faded in and out over
+  foot is pinned to where it is slowest in that stretch (or, where the stretch holds key frames of the
+  prompt, to where it is at each key, so that a key's legs stay as asked), and the leg reaches it by
+  two-bone inverse kinematics (hip and knee turn, the foot keeps its orientation in the world), faded in and out over
   ``blend`` frames so that nothing jumps. The animation industry's foot-skate clean-up (Kovar et al.,
   "Footskate cleanup for motion capture editing", 2002) in its simplest form.
 
