@@ -31,7 +31,7 @@ from __future__ import annotations
 import torch
 
 from .errors import OohmgError
-from .motion_features import SOLE
+from .motion_features import SOLE, smoothstep
 from .rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from .skeleton import JOINT_INDEX, PARENTS, check_poses, forward_kinematics
 
@@ -70,11 +70,6 @@ def _runs(on: torch.Tensor) -> list[tuple[int, int]]:
     return out
 
 
-def _smoothstep(s: torch.Tensor) -> torch.Tensor:
-    s = s.clamp(0, 1)
-    return s * s * (3 - 2 * s)
-
-
 def _pins(foot: torch.Tensor, contact: float, blend: int, keys=()) -> tuple[torch.Tensor, torch.Tensor]:
     """One foot's world positions ``(T, 3)`` -> ``(weight (T,), pin (T, 2))``: for every stretch on the
     floor (at least two frames below ``contact``), the floor position where the foot is slowest, with
@@ -89,20 +84,21 @@ def _pins(foot: torch.Tensor, contact: float, blend: int, keys=()) -> tuple[torc
     weight, pin = torch.zeros(T, dtype=foot.dtype), foot[:, [0, 2]].clone()
     speed = torch.cat([foot[1:, [0, 2]] - foot[:-1, [0, 2]], foot.new_zeros(1, 2)]).norm(dim=-1)
     t = torch.arange(T, dtype=foot.dtype)
+    dip = max(blend, 1)
     for a, b in _runs(foot[:, 1] < contact):
         if b == a:
             continue
-        w = _smoothstep(1 - torch.clamp(torch.maximum(a - t, t - b), min=0) / (blend + 1))
+        w = smoothstep(1 - torch.clamp(torch.maximum(a - t, t - b), min=0) / (blend + 1))
         inside = [k for k in keys if a <= k <= b]
         # the last frame's speed is to the next frame: not in the run
         anchors = inside or [a + int(speed[a:b].argmin())]
         cuts = [(k0 + k1 + 1) // 2 for k0, k1 in zip(anchors, anchors[1:])]   # part i starts at cuts[i - 1]
-        part = torch.bucketize(t, torch.tensor(cuts, dtype=t.dtype), right=True) if cuts else torch.zeros(T, dtype=torch.long)
+        part = torch.bucketize(t, torch.tensor(cuts, dtype=t.dtype), right=True)   # all 0 without cuts
         for c in cuts:   # frames c - 1 and c keep the foot where the model put it; ``blend`` frames to full weight
-            w = w * _smoothstep((torch.abs(t - (c - 0.5)) - 0.5) / max(blend, 1))
+            w = w * smoothstep((torch.abs(t - (c - 0.5)) - 0.5) / dip)
         for k in keys:   # a key just off the stretch, within its fade, keeps its leg too
             if not a <= k <= b:
-                w = w * _smoothstep(torch.abs(t - k) / max(blend, 1))
+                w = w * smoothstep(torch.abs(t - k) / dip)
         take = w > weight
         weight = torch.where(take, w, weight)
         pin[take] = foot[torch.tensor(anchors)[part[take]]][:, [0, 2]]

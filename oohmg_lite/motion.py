@@ -76,7 +76,7 @@ from .nets import TransformerNet
 from .motion_features import (BODY, FPS, HEIGHT, NUM_FEATURES, ROOT, SOLE, VEL, YAW_VEL,  # noqa: F401
                               body_error, feature_joints, frame_mask_to_features, from_features,
                               interpolate_known, key_bump, keys_to_features, lerp_feature_keys,
-                              standing_height, to_features)
+                              smoothstep, standing_height, to_features)
 
 MOTION_ASSET = "motion/motion_lite.pt"
 VAE_ASSET = "motion/motion_vae_lite.pt"
@@ -435,7 +435,7 @@ def complete_long(model: MaskedMotionModel, known: torch.Tensor, mask: torch.Ten
             if o > 0:
                 new = torch.where(given, k, new)   # the given frames stay as made: no second version to blend
                 w = torch.arange(1, o + 1, dtype=known.dtype) / (o + 1)
-                w = (w * w * (3 - 2 * w))[None, :, None]    # smoothstep: no kink where the fade starts or ends
+                w = smoothstep(w)[None, :, None]            # no kink where the fade starts or ends
                 new[:, :o] = (1 - w) * out[:, a:made] + w * new[:, :o]
             out[:, a:b] = new
             made = b

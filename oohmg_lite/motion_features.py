@@ -272,6 +272,13 @@ def lerp_feature_keys(target: torch.Tensor, keys: list[int]) -> torch.Tensor:
 
 
 
+def smoothstep(s: torch.Tensor) -> torch.Tensor:
+    """``3 s^2 - 2 s^3`` of ``s`` clamped to [0, 1]: 0 to 1 with zero slope at both ends (the kit's fades:
+    ``key_bump``, ``complete_long``'s cross-fade, ``feet``'s pins)."""
+    s = s.clamp(0, 1)
+    return s * s * (3 - 2 * s)
+
+
 def key_bump(frames: torch.Tensor, ramp: int = 10) -> torch.Tensor:
     """``(N, T)`` bool key frames -> ``(N, T)`` weights in [0, 1]: 0 at a key, rising (smoothstep, so with
     zero slope at the key) to 1 halfway to the next key, or ``ramp`` frames past the first / last one.
@@ -284,5 +291,5 @@ def key_bump(frames: torch.Tensor, ramp: int = 10) -> torch.Tensor:
     inner = (prev >= 0) & (nxt < T)
     d = torch.minimum(torch.where(prev >= 0, t - prev, T), torch.where(nxt < T, nxt - t, T)).to(torch.float32)
     half = torch.where(inner, (nxt - prev).to(torch.float32) / 2, torch.full_like(d, float(ramp)))
-    s = (d / half.clamp(min=1)).clamp(0, 1)
-    return torch.where(frames.any(-1, keepdim=True), s * s * (3 - 2 * s), torch.ones_like(s))
+    s = smoothstep(d / half.clamp(min=1))
+    return torch.where(frames.any(-1, keepdim=True), s, torch.ones_like(s))

@@ -29,7 +29,7 @@ from .motion import LICENCE, MADE_BY, VAE_MADE_BY, MaskedMotionModel, MotionConf
 from .motion_features import (FPS, NUM_FEATURES, ROOT, VEL, YAW_VEL, body_error, feature_joints,
                               frame_mask_to_features, lerp_feature_keys, to_features)
 from .rotations import rotation_6d_to_matrix
-from .skeleton import forward_kinematics
+from .skeleton import BODY_SLICE, JOINT_INDEX, forward_kinematics
 
 
 # ----------------------------------------------------------------------------------------------- data
@@ -111,14 +111,17 @@ def _hold(x: torch.Tensor, L: int, still: torch.Tensor, gen: torch.Generator) ->
     return True
 
 
-def _channels(joints) -> torch.Tensor:
-    return torch.cat([torch.arange(6 * (j - 1), 6 * j) for j in joints])
+def _channels(names) -> torch.Tensor:
+    """The body block's feature channels (6 per joint, ``motion_features.BODY``) of the named joints."""
+    first = [6 * (JOINT_INDEX[n] - BODY_SLICE.start) for n in names]
+    return torch.cat([torch.arange(c, c + 6) for c in first])
 
 
-# Body parts that ``_mix_parts`` takes from other crops (SMPL joint numbers): each arm from the collar to
-# the wrist, and the spine with the neck and head. The legs stay, with the root channels they move.
-PARTS = {"left arm": _channels((13, 16, 18, 20)), "right arm": _channels((14, 17, 19, 21)),
-         "torso": _channels((3, 6, 9, 12, 15))}
+# Body parts that ``_mix_parts`` takes from other crops: each arm from the collar to the wrist, and the
+# spine with the neck and head. The legs stay, with the root channels they move.
+PARTS = {f"{side} arm": _channels([f"{side}_{j}" for j in ("collar", "shoulder", "elbow", "wrist")])
+         for side in ("left", "right")}
+PARTS["torso"] = _channels(["spine1", "spine2", "spine3", "neck", "head"])
 
 
 def _mix_parts(x: torch.Tensor, seqs: list[torch.Tensor], weights: torch.Tensor, L: int, p: float,
