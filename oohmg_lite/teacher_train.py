@@ -15,6 +15,13 @@ seeds) are drawn from at random at each step. Validation holds out poses *and* c
 held-out poses' captions are drawn with other seeds and kept only when no training caption is the same
 string, so retrieval on them measures generalisation to new phrasings, not memory.
 
+A second stage (``tune_text``, when ``text_layers`` > 0) is locked-image text tuning (LiT, Zhai et al.
+2022): the image tower frozen, the text head given a small transformer over MiniLM's token states
+(``teacher.TokenBranch``) and trained alone on the same captions, loss and mirror pairs. MiniLM's pooled
+sentence vector blurs which word each "left" or "right" qualifies; its token states do not. Pose features
+(the bank, TPA's targets) are unchanged by it. On the kit's 160 held-out paraphrases, the teacher's own
+retrieval went from 106 to 137 and its left/right swaps from 10 to 0 (``experiment paraphrases``).
+
 Renders are cached under ``cache/teacher/`` as uint8 ``.npy`` files keyed by a hash of the poses and the
 image size, so re-running training does not re-render. Entry point: ``train_teacher(config, quick)``;
 CLI: ``python -m oohmg_lite train teacher [--config lite|paper] [--quick]``.
@@ -72,6 +79,13 @@ class TeacherConfig:
     width: int = 32
     double: bool = True
     text_hidden: int = 1024
+    # locked-image text tuning (``tune_text``), after the contrastive stage: the image tower frozen, the
+    # text head gains a transformer over MiniLM's token states (``teacher.TokenBranch``) and is trained alone
+    text_layers: int = 2           # 0: no tuning stage (the pooled head of the contrastive stage is final)
+    token_width: int = 256
+    text_tune_steps: int = 20000
+    text_tune_batch: int = 1024
+    text_tune_lr: float = 5e-4
     # optimisation (fit: AdamW + CosineAnnealingLR)
     steps: int = 50000
     batch_size: int = 512
@@ -87,14 +101,17 @@ class TeacherConfig:
 
     @classmethod
     def lite(cls) -> "TeacherConfig":
-        """48 min on 2 CPU cores (measured 2895 s); the shipped teacher. 102,838 poses (all but the
+        """96 min on 2 CPU cores (measured 5731 s); the shipped teacher. 102,838 poses (all but the
         2,038 mocap frames in mirror pairs) rendered by the torch renderer (3.5 min; pyrender would take
         ~50), 4 captions each: MiniLM on 368k unique captions (19 min) and 4000 steps of 256 (22 min) are
-        the long steps. Three of the 5 views per training step: 40% less compute, and per-view features
-        learn to agree (evaluation uses all 5)."""
+        the contrastive stage's long steps. Three of the 5 views per training step: 40% less compute, and
+        per-view features learn to agree (evaluation uses all 5). Then text tuning (``tune_text``): MiniLM's
+        token states of the same captions (17 min, 5.9 GB under ``cache/teacher/``) and 3000 steps of 512
+        with a one-layer token branch (31 min)."""
         return cls(n_mocap=6000, n_perturbed=30000, n_limits=10000, n_per_concept=400, captions_per_pose=4,
                    train_views=3, dim=256, image_size=64, width=16, double=False, text_hidden=512, steps=4000,
-                   batch_size=256, lr=2e-3, threads=2, bank_size=6000)
+                   batch_size=256, lr=2e-3, threads=2, bank_size=6000, text_layers=1, token_width=192,
+                   text_tune_steps=3000, text_tune_batch=512)
 
     @classmethod
     def quick(cls, base: "TeacherConfig | None" = None) -> "TeacherConfig":
@@ -103,11 +120,21 @@ class TeacherConfig:
         ``train teacher --config paper --quick`` smoke-tests the paper's architecture."""
         return dataclasses.replace(base or cls.lite(), n_mocap=120, n_perturbed=40, n_limits=40,
                                    n_per_concept=3, captions_per_pose=3, val_fraction=0.15, width=8, steps=40,
-                                   batch_size=64, bank_size=200)
+                                   batch_size=64, bank_size=200, text_tune_steps=20, text_tune_batch=64)
 
     def arch(self) -> MiniArch:
         return MiniArch(dim=self.dim, image_size=self.image_size, width=self.width, double=self.double,
-                        text_hidden=self.text_hidden)
+                        text_hidden=self.text_hidden, text_layers=self.text_layers, token_width=self.token_width)
+
+
+# The fields of the text-tuning stage: the contrastive stage's cache key and resume check leave them out,
+# so that changing how the text head is tuned does not retrain the towers.
+TEXT_TUNE_FIELDS = ("text_layers", "token_width", "text_tune_steps", "text_tune_batch", "text_tune_lr")
+
+
+def contrastive_config(cfg: TeacherConfig) -> dict:
+    """``cfg`` as a plain dict without ``TEXT_TUNE_FIELDS``: what decides the contrastive stage."""
+    return {k: v for k, v in dataclasses.asdict(cfg).items() if k not in TEXT_TUNE_FIELDS}
 
 
 # ------------------------------------------------------------------------------------------------
@@ -344,11 +371,11 @@ def _train_teacher(cfg: TeacherConfig, quick: bool, out: Path, bank_out: Path, r
     lap("captions")
 
     # 4. contrastive training
-    ckpt_path = cache_dir / f"fit_{poses_key(poses, cfg.image_size)}_{_cfg_hash(cfg)}.pt"
-    model, history = _contrastive(cfg, renders, train_idx, cap_ids, emb, progress, ckpt_path,
-                                  _hard_partners(poses, partner))
-    report["loss"] = {"first": history["loss"][0], "last": history["loss"][-1],
-                      "history": list(zip(history["step"], [round(v, 4) for v in history["loss"]]))}
+    key = poses_key(poses, cfg.image_size)
+    hard = _hard_partners(poses, partner)
+    model, history = _contrastive(cfg, renders, train_idx, cap_ids, emb, progress,
+                                  cache_dir / f"fit_{key}_{_cfg_hash(contrastive_config(cfg))}.pt", hard)
+    report["loss"] = _losses(history)
     report["logit_scale"] = float(model.logit_scale.exp())
     lap("train")
 
@@ -356,6 +383,16 @@ def _train_teacher(cfg: TeacherConfig, quick: bool, out: Path, bank_out: Path, r
     if val_keep:
         report["val"] = evaluate(model, renders[val_idx[val_keep]], val_texts)
     lap("evaluate")
+
+    # 5b. locked-image text tuning with the token branch, and held-out retrieval again
+    if cfg.text_layers and cfg.text_tune_steps:
+        model, history = tune_text(cfg, model, renders, train_idx, cap_ids, emb, vocab, progress,
+                                   cache_dir / f"tune_{key}_{_cfg_hash(cfg)}.pt", cache_dir, hard)
+        report["text_tuning_loss"] = _losses(history)
+        if val_keep:
+            report["val_before_text_tuning"] = report.get("val")
+            report["val"] = evaluate(model, renders[val_idx[val_keep]], val_texts)
+        lap("text tuning")
 
     # 6. save the weights and the pose bank
     atomic_save(model.state(), out)
@@ -365,6 +402,11 @@ def _train_teacher(cfg: TeacherConfig, quick: bool, out: Path, bank_out: Path, r
         _register(cfg, report, labels[keep], out)
     lap("save")
     return report
+
+
+def _losses(history: dict) -> dict:
+    return {"first": history["loss"][0], "last": history["loss"][-1],
+            "history": list(zip(history["step"], [round(v, 4) for v in history["loss"]]))}
 
 
 def _hard_partners(poses: torch.Tensor, partner: np.ndarray, min_m: float = 0.3) -> np.ndarray:
@@ -401,20 +443,12 @@ def _contrastive(cfg: TeacherConfig, renders: np.ndarray, train_idx: np.ndarray,
     With ``partner`` (each pose's mirror, or -1; ``build_poses``), half of each batch is drawn at random
     and the other half is those poses' mirrors (a random pose where one has none): a caption that says
     "left arm up" must then beat, in its own batch, the same body with the right arm up."""
-    model = MiniTeacher(cfg.arch())
+    model = MiniTeacher(dataclasses.replace(cfg.arch(), text_layers=0))
     train_idx_t = torch.from_numpy(train_idx)
-    mate = None
-    if partner is not None and cfg.mirror_pairs:
-        position = np.full(len(partner), -1)
-        position[train_idx] = np.arange(len(train_idx))
-        mate = torch.from_numpy(np.where(partner[train_idx] >= 0, position[partner[train_idx]], -1))
+    draw = _pair_rows(cfg, train_idx, partner)
 
     def batch_fn(step, bs, g):
-        rows = torch.randint(0, len(train_idx), (bs,), generator=g)
-        if mate is not None:
-            half = bs // 2
-            m = mate[rows[:half]]
-            rows[half:2 * half] = torch.where(m >= 0, m, rows[half:2 * half])
+        rows = draw(bs, g)
         ids = cap_ids[rows, torch.randint(0, cap_ids.shape[1], (bs,), generator=g)]
         # sorted indices read the memmap in one forward sweep
         order = torch.argsort(train_idx_t[rows])
@@ -432,11 +466,125 @@ def _contrastive(cfg: TeacherConfig, renders: np.ndarray, train_idx: np.ndarray,
         return clip_loss(logits, ids), {"acc": acc, "scale": scale}
 
     history = fit(model, batch_fn, loss_fn, steps=cfg.steps, lr=cfg.lr, batch_size=cfg.batch_size,
-                  weight_decay=cfg.weight_decay, grad_clip=1.0, config=cfg, seed=cfg.seed,
+                  weight_decay=cfg.weight_decay, grad_clip=1.0, config=contrastive_config(cfg), seed=cfg.seed,
                   log_every=log_interval(cfg.steps, rows=10, most=50), progress=progress,
                   desc="teacher: contrastive", ckpt_path=ckpt_path, ckpt_every=500)
     model.eval().requires_grad_(False)
     return model, history
+
+
+def _pair_rows(cfg: TeacherConfig, train_idx: np.ndarray, partner: np.ndarray | None):
+    """``draw(bs, g)``: ``bs`` random positions in ``train_idx``; with ``partner`` and ``cfg.mirror_pairs``
+    the second half are the mirrors of the first (a random pose where one has none)."""
+    mate = None
+    if partner is not None and cfg.mirror_pairs:
+        position = np.full(len(partner), -1)
+        position[train_idx] = np.arange(len(train_idx))
+        mate = torch.from_numpy(np.where(partner[train_idx] >= 0, position[partner[train_idx]], -1))
+
+    def draw(bs, g):
+        rows = torch.randint(0, len(train_idx), (bs,), generator=g)
+        if mate is not None:
+            half = bs // 2
+            m = mate[rows[:half]]
+            rows[half:2 * half] = torch.where(m >= 0, m, rows[half:2 * half])
+        return rows
+    return draw
+
+
+def token_state_cache(texts: list[str], cache_dir: Path = CACHE_DIR, chunk: int = 8192,
+                      progress: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """MiniLM's token states of ``texts`` (``teacher.token_states``), float16, all texts' tokens one after
+    another: ``(states (sum L_i, 384) memmap, offsets (N + 1,))``, text ``i`` at ``offsets[i]:offsets[i+1]``.
+    Cached on disk by a hash of the texts (the same as ``sentence_embeddings``'); written beside the final
+    name and renamed when complete. 368k captions: ~7.7M tokens, 5.9 GB, ~17 min on 2 cores."""
+    from tqdm.auto import tqdm
+
+    from .teacher import SENTENCE_DIM, SentenceEncoder, token_states
+
+    h = hashlib.sha256("\n".join(texts).encode()).hexdigest()[:16]
+    path, off_path = Path(cache_dir) / f"tokens_{h}.npy", Path(cache_dir) / f"tokens_{h}_offsets.npy"
+    if path.exists() and off_path.exists():
+        return np.load(path, mmap_mode="r"), np.load(off_path)
+    model = SentenceEncoder.model()
+    lengths = [len(x) for x in model.tokenizer(texts, add_special_tokens=True, truncation=True,
+                                               max_length=model.max_seq_length)["input_ids"]]
+    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".partial.npy")
+    out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.float16, shape=(int(offsets[-1]), SENTENCE_DIM))
+    with torch.no_grad(), tqdm(total=len(texts), desc=f"MiniLM token states of {len(texts)} texts",
+                               disable=not progress) as bar:
+        for s in range(0, len(texts), chunk):
+            for i, x in enumerate(token_states(model, texts[s:s + chunk]), s):
+                out[offsets[i]:offsets[i + 1]] = x.numpy().astype(np.float16)
+            bar.update(min(chunk, len(texts) - s))
+    out.flush()
+    del out
+    atomic_write(off_path, lambda t: np.save(open(t, "wb"), offsets))
+    tmp.replace(path)
+    return np.load(path, mmap_mode="r"), offsets
+
+
+def gather_states(states: np.ndarray, offsets: np.ndarray, ids: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Rows ``ids`` of a ``token_state_cache``: padded float32 ``(B, L, 384)`` and the bool mask ``(B, L)``."""
+    ids = ids.numpy()
+    lengths = offsets[ids + 1] - offsets[ids]
+    h = np.zeros((len(ids), int(lengths.max()), states.shape[1]), np.float32)
+    mask = np.zeros(h.shape[:2], bool)
+    for k, i in enumerate(ids):
+        h[k, :lengths[k]] = states[offsets[i]:offsets[i + 1]]
+        mask[k, :lengths[k]] = True
+    return torch.from_numpy(h), torch.from_numpy(mask)
+
+
+class _LockedImageLogits(torch.nn.Module):
+    """The text head against fixed image features: ``(image features, caption inputs) -> (B, B) logits``
+    at the contrastive stage's final temperature (through ``forward``, as ``fit``'s DDP needs)."""
+
+    def __init__(self, head: torch.nn.Module, scale: float):
+        super().__init__()
+        self.head, self.scale = head, scale
+
+    def forward(self, img, e, states, mask):
+        return self.scale * img @ F.normalize(self.head(e, states, mask), dim=-1).T
+
+
+def tune_text(cfg: TeacherConfig, model: MiniTeacher, renders: np.ndarray, train_idx: np.ndarray,
+              cap_ids: torch.Tensor, emb: torch.Tensor, vocab: list[str], progress: bool, ckpt_path: Path,
+              cache_dir: Path = CACHE_DIR, partner: np.ndarray | None = None) -> tuple[MiniTeacher, dict]:
+    """Locked-image text tuning (LiT: Zhai et al., CVPR 2022, "Locked-image Text tuning"): the contrastive
+    stage's image tower is frozen and its features of the training poses computed once; the text head,
+    given a ``teacher.TokenBranch`` over MiniLM's token states (``cfg.text_layers``; its output starts at
+    zero, so tuning starts from the contrastive stage's head), is trained alone on the same ``clip_loss``,
+    with the same captions and mirror pairs. The image side, and so every pose feature (the bank, TPA's
+    targets), is unchanged. Returns the new teacher (frozen) and the history."""
+    tuned = MiniTeacher(cfg.arch(), name=model.name)
+    missing, unexpected = tuned.load_state_dict(model.state_dict(), strict=False)
+    if unexpected or any(not k.startswith("text_head.tokens.") for k in missing):
+        raise OohmgError(f"text tuning: the contrastive stage's weights do not fit ({missing[:3]}, {unexpected[:3]})")
+    img = torch.cat([image_features(model, renders[train_idx[s:s + 4096]])
+                     for s in range(0, len(train_idx), 4096)])
+    states, offsets = token_state_cache(vocab, cache_dir, progress=progress)
+    scale = float(model.logit_scale.clamp(max=float(np.log(100))).exp())
+    net = _LockedImageLogits(tuned.text_head, scale)
+    draw = _pair_rows(cfg, train_idx, partner)
+
+    def batch_fn(step, bs, g):
+        rows = draw(bs, g)
+        ids = cap_ids[rows, torch.randint(0, cap_ids.shape[1], (bs,), generator=g)]
+        return (img[rows], emb[ids], *gather_states(states, offsets, ids), ids)
+
+    def loss_fn(net, batch):
+        *inputs, ids = batch
+        return clip_loss(net(*inputs), ids)
+
+    history = fit(net, batch_fn, loss_fn, steps=cfg.text_tune_steps, lr=cfg.text_tune_lr,
+                  batch_size=cfg.text_tune_batch, weight_decay=cfg.weight_decay, config=cfg, seed=cfg.seed,
+                  log_every=log_interval(cfg.text_tune_steps, rows=10, most=50), progress=progress,
+                  desc="teacher: text tuning", ckpt_path=ckpt_path, ckpt_every=500)
+    tuned.eval().requires_grad_(False)
+    return tuned, history
 
 
 def _save_bank(model: MiniTeacher, cfg: TeacherConfig, poses: torch.Tensor, labels: np.ndarray,
@@ -515,8 +663,9 @@ def _sources(labels) -> dict:
     return {str(k): int(v) for k, v in zip(src, counts)}
 
 
-def _cfg_hash(cfg: TeacherConfig) -> str:
-    return hashlib.sha256(json.dumps(dataclasses.asdict(cfg), sort_keys=True).encode()).hexdigest()[:10]
+def _cfg_hash(cfg: TeacherConfig | dict) -> str:
+    plain = cfg if isinstance(cfg, dict) else dataclasses.asdict(cfg)
+    return hashlib.sha256(json.dumps(plain, sort_keys=True).encode()).hexdigest()[:10]
 
 
 def _sha(path: Path) -> str:
@@ -551,6 +700,11 @@ def _describe(cfg: TeacherConfig, report: dict) -> dict:
                                  "holding the mirrors of half its poses" if cfg.mirror_pairs else "")
                               + f". Each rendered by {_RENDERER_NAMES[cfg.renderer]}({cfg.image_size}) from 5 views, "
                               f"with {cfg.captions_per_pose} automatic captions per pose (captions.captions); "
-                              f"the bank's features from pyrender's renders."),
+                              f"the bank's features from pyrender's renders."
+                              + (f" Then locked-image text tuning (tune_text): the image tower frozen, the text "
+                                 f"head with a {cfg.text_layers}-layer token branch over MiniLM's token states, "
+                                 f"{cfg.text_tune_steps} steps of {cfg.text_tune_batch}."
+                                 if cfg.text_layers and cfg.text_tune_steps else "")),
             "val": report.get("val"), "final_loss": report["loss"]["last"],
+            "text_tuning_final_loss": report.get("text_tuning_loss", {}).get("last"),
             "timings_s": report["timings_s"]}

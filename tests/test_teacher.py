@@ -217,9 +217,9 @@ def test_held_out_caption_retrieval(teacher):
     texts = list(captions(forward_kinematics(poses), seed=98765))
     sim = teacher.encode_text(texts) @ teacher.original_pipeline(poses).T
     r = recall_at(sim)
-    n = len(poses)  # 200: chance is R@1 0.005, R@5 0.025; the shipped model measured 0.185 / 0.58
-    print(f"held-out N={n}: text->pose R@1 {r['R@1']:.3f} R@5 {r['R@5']:.3f}")
-    assert r["R@1"] > 0.10 and r["R@5"] > 0.40
+    n = len(poses)  # 200: chance is R@1 0.005, R@5 0.025; the shipped model measured 0.380 / 0.855
+    print(f"held-out N={n}: text->pose R@1 {r['R@1']:.3f} R@5 {r['R@5']:.3f}")  # (0.185 / 0.58 before text tuning)
+    assert r["R@1"] > 0.25 and r["R@5"] > 0.70
 
 
 @needs_shipped
@@ -240,8 +240,8 @@ def test_paraphrases(teacher, bank):
     chance = np.mean([np.mean([r["concept"] in s for s in all_shown]) for r in rows])
     print(f"paraphrase top-1 accuracy {hits.mean():.3f} (chance {chance:.3f});",
           {c: round(float(np.mean(v)), 2) for c, v in per.items()})
-    # the shipped model measured 0.589 (33 of 56) against a chance of 0.042
-    assert hits.mean() > max(0.5, 8 * chance), (hits.mean(), chance)
+    # the shipped model measured 0.875 (49 of 56; 0.625 before text tuning) against a chance of 0.043
+    assert hits.mean() > max(0.75, 8 * chance), (hits.mean(), chance)
 
 
 def test_unit_features_is_the_one_feature_check():
@@ -254,3 +254,63 @@ def test_unit_features_is_the_one_feature_check():
             unit_features(bad)
     with pytest.raises(OohmgError, match="expected 3"):
         unit_features(torch.ones(2, 4), n=3)
+
+
+def test_token_branch_starts_at_the_pooled_head_and_reads_the_tokens():
+    """A head with a ``TokenBranch`` computes, before tuning, exactly what the pooled head did (its output
+    layer starts at zero); once the branch is non-zero, texts whose pooled MiniLM vectors nearly coincide
+    (a sentence and its left/right mirror) get different features. ``SentenceEncoder.states`` pools to the
+    vectors ``__call__`` gives."""
+    texts = ["balancing on the left foot with the right leg lifted",
+             "balancing on the right foot with the left leg lifted", "arms up"]
+    enc = T.SentenceEncoder()
+    states, mask, pooled = enc.states(texts)
+    assert states.shape[:2] == mask.shape and states.shape[2] == T.SENTENCE_DIM
+    assert mask.sum(1).tolist() == [int(m.sum()) for m in mask] and not mask[2].all()  # padded
+    assert (states[~mask] == 0).all()
+    assert torch.allclose(pooled, enc(texts), atol=1e-5)
+    assert float(pooled[0] @ pooled[1]) > 0.99  # MiniLM's pooled vector hardly tells the two apart
+
+    arch = T.MiniArch(dim=32, text_hidden=64, text_layers=1, token_width=32)
+    plain, tok = T.TextHead(T.MiniArch(dim=32, text_hidden=64)).eval(), T.TextHead(arch).eval()
+    tok.net.load_state_dict(plain.net.state_dict())
+    with torch.no_grad():
+        assert torch.equal(tok(pooled, states, mask), plain(pooled))
+        torch.nn.init.normal_(tok.tokens.out[1].weight)
+        f = torch.nn.functional.normalize(tok(pooled, states, mask), dim=-1)
+        g = torch.nn.functional.normalize(plain(pooled), dim=-1)
+    assert float(f[0] @ f[1]) < float(g[0] @ g[1]) - 0.001  # random branch: 0.998 against 0.99997
+    with pytest.raises(OohmgError, match="token states"):
+        tok(pooled)
+
+
+@needs_shipped
+def test_shipped_text_head_reads_the_tokens(teacher):
+    """The shipped teacher was text-tuned with a token branch (``teacher_train.tune_text``): a sentence and its
+    mirror are further apart than MiniLM's pooled vectors put them."""
+    a, b = "balancing on the left foot with the right leg lifted", "balancing on the right foot with the left leg lifted"
+    assert teacher.text_head.tokens is not None
+    f = teacher.encode_text([a, b])
+    e = T.SentenceEncoder()([a, b])
+    print(f"mirror pair: teacher cos {float(f[0] @ f[1]):.4f}, MiniLM pooled cos {float(e[0] @ e[1]):.4f}")
+    assert float(f[0] @ f[1]) < 0.9  # measured 0.775 (MiniLM pooled: 0.998)
+
+
+def test_token_state_cache_round_trip(tmp_path):
+    """The text-tuning stage's cache: every text's tokens stored one after another in float16, found again
+    by ``gather_states`` in any order, padded, and read back from disk on a second call (no half file)."""
+    from oohmg_lite.teacher_train import gather_states, token_state_cache
+
+    texts = ["arms up", "a person kneeling on the left knee with both hands on the head", "squat"]
+    states, offsets = token_state_cache(texts, tmp_path, chunk=2, progress=False)
+    direct = T.token_states(T.SentenceEncoder.model(), texts)
+    assert offsets[0] == 0 and (np.diff(offsets) == [len(x) for x in direct]).all()
+    h, mask = gather_states(states, offsets, torch.tensor([2, 0, 1, 1]))
+    for k, i in enumerate([2, 0, 1, 1]):
+        n = len(direct[i])
+        assert mask[k].sum() == n and not mask[k, n:].any()
+        assert torch.allclose(h[k, :n], direct[i], atol=2e-3) and (h[k, n:] == 0).all()
+    names = [p.name for p in tmp_path.iterdir()]
+    assert len(names) == 2 and not any("partial" in n for n in names), names
+    again, offsets2 = token_state_cache(texts, tmp_path, progress=False)
+    assert np.array_equal(offsets, offsets2) and np.array_equal(np.asarray(states), np.asarray(again))

@@ -1,4 +1,6 @@
 """TPA: pose-format handling, the distillation loss, gradients, the feature cache, training, shipped weights."""
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -179,10 +181,23 @@ def test_unknown_config_name():
         tpa.train_tpa("huge")
 
 
-def test_shipped_tpa_was_distilled_from_the_shipped_teacher():
-    """A retrained teacher (or bank) makes TPA stale: retrain it (``python -m oohmg_lite train tpa``)."""
+def test_shipped_tpa_was_distilled_from_the_shipped_teachers_image_tower():
+    """A retrained image tower (or bank) makes TPA stale: retrain it (``python -m oohmg_lite train tpa``).
+    A teacher whose text head alone was tuned (``teacher_train.tune_text``) does not: TPA's targets are
+    the image tower's features, so the key recorded with TPA is that tower's, and a text-only change keeps it."""
+    from oohmg_lite.teacher import load_teacher
+
     _shipped("tpa/tpa_lite.pt", "teacher/mini.pt", "bank/bank.npz")
     files = read_manifest()["files"]
     entry = files["tpa/tpa_lite.pt"]
-    assert entry["teacher_sha256"] == files["teacher/mini.pt"]["sha256"]
+    teacher = load_teacher("mini")
+    assert entry["image_tower_key"] == tpa.image_tower_key(teacher)
     assert entry["bank_sha256"] == files["bank/bank.npz"]["sha256"]
+    # the key is of the image side only: the text head moves the full key, not this one
+    text_moved, image_moved = copy.deepcopy(teacher), copy.deepcopy(teacher)
+    with torch.no_grad():
+        text_moved.text_head.net[0].bias += 1.0
+        image_moved.view_encoder.out[2].bias += 1.0
+    assert tpa.image_tower_key(text_moved) == entry["image_tower_key"]
+    assert tpa._teacher_key(text_moved) != tpa._teacher_key(teacher)
+    assert tpa.image_tower_key(image_moved) != entry["image_tower_key"]
