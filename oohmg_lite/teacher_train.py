@@ -59,7 +59,7 @@ VAL_CAPTION_SEED_OFFSET = 10_000  # make_captions: held-out captions are drawn w
 class TeacherConfig:
     """Everything that decides the mini teacher. As every stage's config: the field defaults are the
     ``paper()`` preset (bigger and longer; the paper itself uses CLIP ViT-B/32 and trains nothing here),
-    ``lite()`` (~25 min on 2 CPU cores, how the shipped teacher was made) lists what it changes, and
+    ``lite()`` (~96 min on 2 CPU cores, how the shipped teacher was made) lists what it changes, and
     ``quick()`` is a smoke run."""
     # data: how many poses of each source
     n_mocap: int = 20000           # mocap frames (with mirrors; the kit has 2038), subsampled evenly

@@ -64,13 +64,14 @@ def test_methods_by_name():
 
 
 def test_matching_on_the_suite_beats_chance():
-    """Measured on the shipped models (experiment paraphrases): Matching 95 / 160 = 0.594 [0.516, 0.667],
+    """Measured on the shipped models (experiment paraphrases): Matching 137 / 160 = 0.856 [0.794, 0.902],
     a random prior pose 3 / 160 = 0.019 [0.006, 0.054]."""
     rep = H.paraphrase_report(methods=("matching",))
     rows = {r["method"]: r for r in rep["rows"]}
     m, chance = rows["matching"], rows["random prior pose"]
     assert rep["n"] == m["n"] == chance["n"] == 160
-    assert m["accuracy"] >= 0.5 and chance["accuracy"] <= 0.08
+    assert m["accuracy"] >= 0.8 and chance["accuracy"] <= 0.08           # issue 9: retrieval >= 80 %
+    assert m["lr_swaps"] <= 3
     assert m["ci95"][0] > chance["ci95"][1]                      # apart beyond their uncertainty
     assert m["ci95"][0] <= m["accuracy"] <= m["ci95"][1]
     assert 0.65 <= m["pipeline_score"] <= 0.85 and m["pipeline_score"] > chance["pipeline_score"] + 0.2

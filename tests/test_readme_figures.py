@@ -51,7 +51,7 @@ def test_results_file_matches_the_manifest_and_the_bench_run(results):
 def test_figures_in_the_text_are_the_table_rows(results):
     # A figure quoted once more in the README (e.g. "15 / 26") must be one of the table's.
     figures_text = {figures.render_row(r).split(" | ")[1] for r in results["rows"]}
-    assert "35 / 56 = 0.62" in figures_text and any(f.startswith("~") and "x (" in f for f in figures_text)
+    assert "49 / 56 = 0.88" in figures_text and any(f.startswith("~") and "x (" in f for f in figures_text)
 
 
 def test_paraphrase_figure_is_what_the_teacher_scores_now(results):
