@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import os
 import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -180,6 +181,7 @@ def differentiable_pipeline(teacher: "MiniTeacher", poses: torch.Tensor) -> torc
 # ------------------------------------------------------------------------------------------------
 
 SENTENCE_DIM = 384  # all-MiniLM-L6-v2's output size
+TOKEN_CACHE_SIZE = 4096  # texts whose token states SentenceEncoder.states keeps (~35 MB at 22 tokens)
 
 
 class SentenceEncoder:
@@ -193,7 +195,8 @@ class SentenceEncoder:
 
     def __init__(self):
         self.cache: dict[str, torch.Tensor] = {}
-        self.token_cache: dict[str, torch.Tensor] = {}
+        # token states are ~25x a pooled vector (L x 384): the most recent TOKEN_CACHE_SIZE texts only
+        self.token_cache: OrderedDict[str, torch.Tensor] = OrderedDict()
 
     @classmethod
     def model(cls):
@@ -235,10 +238,13 @@ class SentenceEncoder:
         (zero past each text's end), their ``(N, L)`` bool mask, and the ``(N, 384)`` unit sentence vectors
         pooled from them (what ``__call__`` returns, to float rounding). Cached per string."""
         todo = sorted({t for t in texts if t not in self.token_cache})
-        if todo:
-            for t, h in zip(todo, token_states(self.model(), todo)):
-                self.token_cache[t] = h
-        return pad_states([self.token_cache[t] for t in texts])
+        got = dict(zip(todo, token_states(self.model(), todo))) if todo else {}
+        for t in texts:  # in the call's order: its last texts are the most recent
+            got[t] = self.token_cache.pop(t, None) if t not in got else got[t]
+            self.token_cache[t] = got[t]
+        while len(self.token_cache) > TOKEN_CACHE_SIZE:
+            self.token_cache.popitem(last=False)
+        return pad_states([got[t] for t in texts])
 
 
 @dataclass

@@ -314,3 +314,17 @@ def test_token_state_cache_round_trip(tmp_path):
     assert len(names) == 2 and not any("partial" in n for n in names), names
     again, offsets2 = token_state_cache(texts, tmp_path, progress=False)
     assert np.array_equal(offsets, offsets2) and np.array_equal(np.asarray(states), np.asarray(again))
+
+
+def test_token_cache_is_bounded(monkeypatch):
+    """Token states are ~25x a pooled vector: ``SentenceEncoder.states`` keeps only the most recent texts,
+    and a text evicted and asked again gives the same states."""
+    monkeypatch.setattr(T, "TOKEN_CACHE_SIZE", 3)
+    enc = T.SentenceEncoder()
+    first, _, _ = enc.states(["arms up"])
+    enc.states(["a squat", "a lunge", "kneeling", "arms up", "arms up"])
+    assert len(enc.token_cache) == 3 and list(enc.token_cache)[-1] == "arms up"
+    enc.states(["sitting", "lying", "waving"])
+    assert "arms up" not in enc.token_cache
+    again, _, _ = enc.states(["arms up"])
+    assert torch.equal(first, again)
