@@ -240,7 +240,8 @@ class SentenceEncoder:
         todo = sorted({t for t in texts if t not in self.token_cache})
         got = dict(zip(todo, token_states(self.model(), todo))) if todo else {}
         for t in texts:  # in the call's order: its last texts are the most recent
-            got[t] = self.token_cache.pop(t, None) if t not in got else got[t]
+            if t not in got:
+                got[t] = self.token_cache.pop(t)
             self.token_cache[t] = got[t]
         while len(self.token_cache) > TOKEN_CACHE_SIZE:
             self.token_cache.popitem(last=False)
@@ -286,14 +287,22 @@ class ViewEncoder(nn.Module):
         return self.out(self.convs(x - 0.5))
 
 
+def token_ids(model, texts: list[str]) -> list[list[int]]:
+    """MiniLM's (a ``SentenceTransformer``'s) token ids of each text, special tokens included, truncated
+    at the model's ``max_seq_length`` as its own ``encode`` does."""
+    return model.tokenizer(texts, add_special_tokens=True, truncation=True,
+                           max_length=model.max_seq_length)["input_ids"]
+
+
 @torch.no_grad()
-def token_states(model, texts: list[str], batch_size: int = 256) -> list[torch.Tensor]:
-    """MiniLM's (a ``SentenceTransformer``'s) last hidden layer for each text: ``(L_i, 384)`` float32 per
-    text, special tokens included; batched by length so that little is padding."""
-    tok, bert = model.tokenizer, model[0].auto_model
-    ids = tok(texts, add_special_tokens=True, truncation=True, max_length=model.max_seq_length)["input_ids"]
+def token_states(model, texts: list[str] | None = None, batch_size: int = 256,
+                 ids: list[list[int]] | None = None) -> list[torch.Tensor]:
+    """MiniLM's (a ``SentenceTransformer``'s) last hidden layer for each text (or for each ``token_ids``
+    list already made): ``(L_i, 384)`` float32 per text; batched by length so that little is padding."""
+    bert = model[0].auto_model
+    ids = token_ids(model, texts) if ids is None else ids
     order = np.argsort([len(x) for x in ids], kind="stable")
-    out: list[torch.Tensor | None] = [None] * len(texts)
+    out: list[torch.Tensor | None] = [None] * len(ids)
     for s in range(0, len(order), batch_size):
         rows = order[s:s + batch_size]
         n = max(len(ids[r]) for r in rows)

@@ -269,12 +269,16 @@ def caption_sets(joints: torch.Tensor, seeds: list[int], labels=None) -> list[li
     return [list(c) for c in zip(*per_seed)]
 
 
+def _texts_key(texts: list[str]) -> str:
+    """The cache key of a list of texts (``sentence_embeddings``, ``token_state_cache``)."""
+    return hashlib.sha256("\n".join(texts).encode()).hexdigest()[:16]
+
+
 def sentence_embeddings(texts: list[str], cache_dir: Path = CACHE_DIR) -> torch.Tensor:
     """Frozen MiniLM embeddings ``(N, 384)`` of ``texts``, cached on disk by a hash of the texts."""
     from .teacher import SentenceEncoder
 
-    h = hashlib.sha256("\n".join(texts).encode()).hexdigest()[:16]
-    path = Path(cache_dir) / f"sentences_{h}.npy"
+    path = Path(cache_dir) / f"sentences_{_texts_key(texts)}.npy"
     if path.exists():
         return torch.from_numpy(np.load(path))
     emb = SentenceEncoder()(texts, progress=True)
@@ -500,23 +504,22 @@ def token_state_cache(texts: list[str], cache_dir: Path = CACHE_DIR, chunk: int 
     name and renamed when complete. 368k captions: ~7.7M tokens, 5.9 GB, ~17 min on 2 cores."""
     from tqdm.auto import tqdm
 
-    from .teacher import SENTENCE_DIM, SentenceEncoder, token_states
+    from .teacher import SENTENCE_DIM, SentenceEncoder, token_ids, token_states
 
-    h = hashlib.sha256("\n".join(texts).encode()).hexdigest()[:16]
+    h = _texts_key(texts)
     path, off_path = Path(cache_dir) / f"tokens_{h}.npy", Path(cache_dir) / f"tokens_{h}_offsets.npy"
     if path.exists() and off_path.exists():
         return np.load(path, mmap_mode="r"), np.load(off_path)
     model = SentenceEncoder.model()
-    lengths = [len(x) for x in model.tokenizer(texts, add_special_tokens=True, truncation=True,
-                                               max_length=model.max_seq_length)["input_ids"]]
-    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    ids = token_ids(model, texts)  # once: the offsets need every length before the first state is written
+    offsets = np.concatenate([[0], np.cumsum([len(x) for x in ids])]).astype(np.int64)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".partial.npy")
     out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.float16, shape=(int(offsets[-1]), SENTENCE_DIM))
     with torch.no_grad(), tqdm(total=len(texts), desc=f"MiniLM token states of {len(texts)} texts",
                                disable=not progress) as bar:
         for s in range(0, len(texts), chunk):
-            for i, x in enumerate(token_states(model, texts[s:s + chunk]), s):
+            for i, x in enumerate(token_states(model, ids=ids[s:s + chunk]), s):
                 out[offsets[i]:offsets[i + 1]] = x.numpy().astype(np.float16)
             bar.update(min(chunk, len(texts) - s))
     out.flush()
@@ -527,15 +530,13 @@ def token_state_cache(texts: list[str], cache_dir: Path = CACHE_DIR, chunk: int 
 
 
 def gather_states(states: np.ndarray, offsets: np.ndarray, ids: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Rows ``ids`` of a ``token_state_cache``: padded float32 ``(B, L, 384)`` and the bool mask ``(B, L)``."""
-    ids = ids.numpy()
-    lengths = offsets[ids + 1] - offsets[ids]
-    h = np.zeros((len(ids), int(lengths.max()), states.shape[1]), np.float32)
-    mask = np.zeros(h.shape[:2], bool)
-    for k, i in enumerate(ids):
-        h[k, :lengths[k]] = states[offsets[i]:offsets[i + 1]]
-        mask[k, :lengths[k]] = True
-    return torch.from_numpy(h), torch.from_numpy(mask)
+    """Rows ``ids`` of a ``token_state_cache``: padded float32 ``(B, L, 384)`` and the bool mask ``(B, L)``
+    (``teacher.pad_states``)."""
+    from .teacher import pad_states
+
+    h, mask, _ = pad_states([torch.from_numpy(states[offsets[i]:offsets[i + 1]].astype(np.float32))
+                             for i in ids.tolist()])
+    return h, mask
 
 
 class _LockedImageLogits(torch.nn.Module):
