@@ -57,6 +57,17 @@ def _seed(text: str) -> int:
     return seed
 
 
+def _starts(text: str) -> int:
+    """argparse type of pose --starts: an integer in [1, 64]."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if not 1 <= n <= 64:
+        raise argparse.ArgumentTypeError(f"{text} is outside [1, 64]")
+    return n
+
+
 def _round(t, nd=4):
     return [[round(float(v), nd) for v in row] for row in t] if t.dim() == 2 else [_round(x, nd) for x in t]
 
@@ -199,7 +210,7 @@ def cmd_pose(a) -> None:
                          "a text to one pose, the optimisers start from the rest pose); leave it out")
     texts = _read_texts(a)
     torch.manual_seed(0)
-    gen = pose_generator(a.method, a.objective)
+    gen = pose_generator(a.method, a.objective, a.starts)
     for batch in _batches(texts):
         for t, p in zip(batch, gen.generate(batch)):
             _emit({"text": t, "method": a.method, **_pose_record(p)})
@@ -538,6 +549,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--objective", choices=("tpa", "pipeline"), default="tpa",
                    help="for the optimisers: TPA's cosine (default) or the original pipeline's, through the "
                         "differentiable torch renderer (AvatarCLIP's way; seconds per text)")
+    s.add_argument("--starts", type=_starts, default=1, metavar="N",
+                   help="for vposer-optimize: also start from N-1 latents drawn from the prior (seeded) and keep "
+                        "each text's best run (default 1, the paper's baseline: from the mean pose)")
     s.add_argument("--seed", type=_seed, default=None,
                    help="refused: every pose method is deterministic, so a seed would change nothing")
     s.add_argument("--jsonl", action="store_true", help="one JSON object per text (the default output)")

@@ -24,6 +24,14 @@ the "Score" variant of the supplementary's Table 2 (less stable while TPA is unc
 Both add ``lambda_l2 * mean(z**2)``, which keeps z where the prior has seen poses: the paper picks 0.1
 (Table 1, the balance of CLIP score against In-distrib.); the fragment uses 0.15.
 
+**Proposals** (``Text2PoseConfig.heads``; the kit's deviation, 1 in the ``paper()`` preset): TPA's score of
+a decoded pose has several peaks for one text, and one network trained by gradient descent -- like
+VPoserOptimize from z = 0 -- climbs the one nearest the prior's mean pose (a knee bend for "kneeling").
+With K heads the network proposes K latents per feature and the answer is the proposal with the best
+``proposal_objective`` (TPA's cosine minus the latent penalty); training moves each feature's winner, and
+the others by ``wta_epsilon`` (multiple-choice learning). Still wordless: noise in, one forward pass and
+K TPA evaluations out. Measured in the README ("Several proposals") and notebook 03, section 9.
+
 **Modes** (``train_text2pose(mode=...)``, the paper's Tab. 4 rows): ``"random"`` -- wordless noise
 features (the default, "Ours(Random+L_TPA)"); ``"text"`` -- features of real texts (here: automatic
 captions of bank poses); ``"random+text"`` -- half of each batch of each.
@@ -95,6 +103,11 @@ class Text2PoseConfig:
     blocks: int = 6
     dropout: float = 0.1
     latent_dim: int = 32
+    # proposals per text (the kit's option, not the paper's: 1 is the paper's generator). With K > 1 the
+    # network proposes K latents per feature, the one TPA scores best is the answer, and training moves
+    # that winner (plus wta_epsilon of the others): multiple-choice learning (see ``t2p_loss``).
+    heads: int = 1
+    wta_epsilon: float = 0.05
     # what it learns from
     mode: str = "random"            # "random" (wordless) | "text" | "random+text"
     loss: str = "tpa"               # "tpa" (L_TPA, symmetric InfoNCE) | "score" (maximise the TPA score)
@@ -121,14 +134,16 @@ class Text2PoseConfig:
 
     @classmethod
     def lite(cls) -> "Text2PoseConfig":
-        """~4-5 minutes on a CPU core (measured 270 s, 6000 steps); 2.4 MB of weights."""
+        """~12 minutes on a CPU core (measured 760 s, 6000 steps, beside another training); 2.4 MB of weights.
+        8 proposals per text (``heads``; the kit's deviation): 79 % on the held-out paraphrases against 54 %
+        with the paper's one (README, "Several proposals"), for ~4x the training time."""
         # One thread, as the shipped weights were trained (two were ~10x slower on a shared two-core machine).
-        return cls(hidden=256, blocks=4, epochs=6, iters_per_epoch=1000, batch_size=256, threads=1)
+        return cls(hidden=256, blocks=4, heads=8, epochs=6, iters_per_epoch=1000, batch_size=256, threads=1)
 
     @classmethod
     def quick(cls) -> "Text2PoseConfig":
         """Seconds: tests and smoke runs."""
-        return dataclasses.replace(cls.lite(), hidden=64, blocks=1, epochs=1, iters_per_epoch=120,
+        return dataclasses.replace(cls.lite(), hidden=64, blocks=1, heads=1, epochs=1, iters_per_epoch=120,
                                    batch_size=64, lr=3e-3, threads=1)  # tiny matrices gain nothing from two
 
     def check(self) -> "Text2PoseConfig":
@@ -136,6 +151,8 @@ class Text2PoseConfig:
             raise OohmgError(f"unknown text2pose mode {self.mode!r}: use one of {MODES}")
         if self.loss not in LOSSES:
             raise OohmgError(f"unknown text2pose loss {self.loss!r}: use one of {LOSSES}")
+        if self.heads < 1 or not 0 <= self.wta_epsilon <= 1:
+            raise OohmgError(f"heads must be >= 1 and wta_epsilon in [0, 1]; got {self.heads}, {self.wta_epsilon}")
         if self.lambda_l2 < 0 or self.temperature <= 0:
             raise OohmgError(f"lambda_l2 must be >= 0 and temperature > 0; got {self.lambda_l2}, "
                              f"{self.temperature}")
@@ -210,13 +227,15 @@ class TextToPose(nn.Module):
         super().__init__()
         self.config = config or Text2PoseConfig.lite()
         self.dim = dim
-        self.net = ResNetMLP(dim, self.config.latent_dim, hidden=self.config.hidden,
+        self.net = ResNetMLP(dim, self.config.latent_dim * self.config.heads, hidden=self.config.hidden,
                              blocks=self.config.blocks, dropout=self.config.dropout)
         object.__setattr__(self, "prior", prior)
         object.__setattr__(self, "tpa", tpa)
 
     def forward(self, features: torch.Tensor) -> torch.Tensor:
-        return self.net(F.normalize(features, dim=-1))
+        """``(N, D)`` -> ``(N, latent_dim)``, or ``(N, heads, latent_dim)`` proposals when ``heads > 1``."""
+        z = self.net(F.normalize(features, dim=-1))
+        return z if self.config.heads == 1 else z.view(len(z), self.config.heads, self.config.latent_dim)
 
     def features(self, texts_or_features) -> torch.Tensor:
         """``list[str]`` (encoded by TPA's text encoder, i.e. the teacher's) or ``(N, D)`` -> unit ``(N, D)``."""
@@ -235,11 +254,21 @@ class TextToPose(nn.Module):
 
     @torch.no_grad()
     def latent(self, texts_or_features) -> torch.Tensor:
-        """``(N, latent_dim)`` latents, eval mode (no dropout): deterministic."""
+        """``(N, latent_dim)`` latents, eval mode (no dropout): deterministic. With ``heads > 1``, of each
+        text's K proposals the one with the best objective (``proposal_objective``: TPA score minus the
+        latent penalty, what training maximised)."""
         was = self.training
         self.eval()
         try:
-            return self(self.features(texts_or_features))
+            f = self.features(texts_or_features)
+            z = self(f)
+            if self.config.heads == 1:
+                return z
+            if self.prior is None or self.tpa is None:
+                raise OohmgError("a generator with several proposals needs its prior and TPA to choose: "
+                                 "load it with load_text2pose()")
+            obj = proposal_objective(z, f, self.prior, self.tpa, self.config.lambda_l2)[0]
+            return z[torch.arange(len(z)), obj.argmax(1)]
         finally:
             self.train(was)
 
@@ -286,19 +315,43 @@ def text_features_cached(tpa, texts: list[str], cache_dir: Path = CACHE_DIR) -> 
 # ----------------------------------------------------------------------------------------------------
 # Training
 
+def proposal_objective(z: torch.Tensor, feats: torch.Tensor, prior, tpa, lambda_l2: float):
+    """``z (B, K, L)`` proposals for features ``(B, D)`` -> ``(objective (B, K), pose features (B, K, D))``:
+    ``cos(TPA(decode(z)), f) - lambda_l2 * mean(z**2)`` per proposal (the per-text loss, negated)."""
+    B, K, L = z.shape
+    pf = tpa.encode_pose(prior.decode_matrot(z.reshape(B * K, L))).view(B, K, -1)
+    return F.cosine_similarity(pf, feats[:, None], dim=-1) - lambda_l2 * (z ** 2).mean(-1), pf
+
+
 def t2p_loss(net: nn.Module, feats: torch.Tensor, prior, tpa, config: Text2PoseConfig):
     """One step's loss: features ``(B, D)`` -> z -> prior decoder -> TPA -> ``tpa_loss`` / ``score_loss``
-    ``+ lambda_l2 * mean(z**2)``. ``net`` may be the DDP wrapper of the generator."""
+    ``+ lambda_l2 * mean(z**2)``. ``net`` may be the DDP wrapper of the generator.
+
+    With ``config.heads = K > 1`` (multiple-choice learning: Guzman-Rivera et al., NeurIPS 2012, with the
+    relaxed winner-takes-all of Rupprecht et al., ICCV 2017): of each feature's K proposals, the one with
+    the best ``proposal_objective`` is the winner; the loss above is taken on the winners, plus
+    ``wta_epsilon`` times the mean per-proposal loss of all K (so that no proposal stops learning).
+    Gradient descent from one start finds the optimum nearest the mean pose; K starts find better ones
+    (measured: README, "Several proposals").
+    """
     z = net(feats)
     # Through the rotation matrices (Gram-Schmidt of the decoder's 6D), not the raw 6D: TPA was distilled on
     # true rotations, and the raw numbers would let the generator move off them unseen by the pipeline.
-    pose_feat = tpa.encode_pose(prior.decode_matrot(z))
+    if config.heads == 1:
+        pose_feat = tpa.encode_pose(prior.decode_matrot(z))
+        others = 0.0
+    else:
+        obj, pf = proposal_objective(z, feats, prior, tpa, config.lambda_l2)
+        win = obj.detach().argmax(1)
+        rows = torch.arange(len(z), device=z.device)
+        pose_feat, z = pf[rows, win], z[rows, win]
+        others = config.wta_epsilon * (1 - obj).mean()
     align = (tpa_loss(pose_feat, feats, config.temperature) if config.loss == "tpa"
              else score_loss(pose_feat, feats))
     l2 = latent_l2(z)
     with torch.no_grad():
         score = F.cosine_similarity(pose_feat, feats, dim=-1).mean()
-    return align + config.lambda_l2 * l2, {"align": align.detach(), "l2": l2.detach(), "score": score}
+    return align + config.lambda_l2 * l2 + others, {"align": align.detach(), "l2": l2.detach(), "score": score}
 
 
 def train_text2pose(config: Text2PoseConfig | str | None = None, mode: str | None = None,

@@ -107,6 +107,26 @@ def test_vposer_optimize_raises_the_tpa_cosine_from_z0(small_tpa):
     assert poses.shape == (len(TEXTS), 24, 3)
 
 
+def test_vposer_optimize_with_several_starts_keeps_each_texts_best_run(small_tpa):
+    from oohmg_lite.prior import PosePrior, PriorConfig
+    torch.manual_seed(0)
+    prior = PosePrior(PriorConfig.quick()).eval().requires_grad_(False)
+    one = B.VPoserOptimize(small_tpa, prior, steps=60, lr=0.1, tol=0.0)
+    many = B.VPoserOptimize(small_tpa, prior, steps=60, lr=0.1, tol=0.0, starts=4, seed=3)
+    p1, p4 = one.generate(TEXTS), many.generate(TEXTS)
+    n = len(TEXTS)
+    cos = many.last_run.final_cos.view(4, n)
+    assert len(set(cos.argmax(0).tolist())) > 1                       # different starts win different texts
+    f = small_tpa.encode_text(TEXTS)
+    cos1, cos4 = ((small_tpa.encode_pose(p) * f).sum(-1) for p in (p1, p4))
+    # each text keeps one of its runs (the lowest 1 - cos + lambda * mean z^2), often not the z = 0 one
+    kept = (cos4[None] - cos).abs().argmin(0)
+    assert torch.allclose(cos4, cos[kept, torch.arange(n)], atol=1e-3) and bool((kept > 0).any())
+    assert p4.shape == p1.shape and float(cos4.mean()) > float(cos1.mean()) + 0.01
+    with pytest.raises(OohmgError, match="starts"):
+        B.VPoserOptimize(small_tpa, prior, starts=0)
+
+
 # ------------------------------------------------------------------------------------------ Interpolation
 def test_interpolation_hits_the_keys_and_holds_the_ends():
     g = torch.Generator().manual_seed(0)

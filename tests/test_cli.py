@@ -127,6 +127,13 @@ def test_pose_contract_default_wordless():
     assert again["axis_angle"] == o["axis_angle"]                      # deterministic
 
 
+def test_pose_starts_applies_to_vposer_optimize_only():
+    objs = _lines(run("pose", "kneeling on the ground", "--method", "vposer-optimize", "--starts", "3", "--jsonl"))
+    assert len(objs) == 1 and objs[0]["method"] == "vposer-optimize" and np.array(objs[0]["joints"]).shape == (24, 3)
+    assert_clean_error(run("pose", "x", "--starts", "3"), "--starts applies to --method vposer-optimize")
+    assert_clean_error(run("pose", "x", "--method", "vposer-optimize", "--starts", "0"), "--starts", "[1, 64]")
+
+
 def test_motion_contract_keys_and_export(tmp_path):
     bvh = tmp_path / "m.bvh"
     out = run("motion", "--key", "0:standing still", "--key", "40:both arms raised", "--frames", "45", "--fps", "30",

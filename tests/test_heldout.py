@@ -77,10 +77,22 @@ def test_matching_on_the_suite_beats_chance():
     assert 0.65 <= m["pipeline_score"] <= 0.85 and m["pipeline_score"] > chance["pipeline_score"] + 0.2
 
 
+def test_wordless_generator_on_the_suite():
+    """Measured on the shipped models (experiment paraphrases): the wordless generator with 8 proposals
+    127 / 160 = 0.79 [0.73, 0.85], 1 left/right swap; the paper's one proposal gave 87 / 160, 13 swaps."""
+    rep = H.paraphrase_report(methods=("wordless",))
+    g = rep["rows"][0]
+    assert g["method"] == "wordless" and g["n"] == 160
+    assert g["accuracy"] >= 0.75                                   # issue 9: the wordless generator >= 75 %
+    assert g["lr_swaps"] < 0.05 * g["n"]                           # and left/right swaps under 5 %
+    assert g["tpa_pipeline_cos"] >= 0.96 and g["pipeline_score"] >= 0.68
+
+
 def test_readme_table_is_the_shipped_results_file():
     from pathlib import Path
     rep = json.loads(asset_path("results/paraphrases_lite.json").read_text())
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     for line in H.readme_table(rep):
         assert line in readme, f"README lacks: {line}"
-    assert len(rep["rows"]) == 5 and rep["rows"][-1]["method"] == "random prior pose"
+    assert len(rep["rows"]) == 6 and rep["rows"][-1]["method"] == "random prior pose"
+    assert [r["method"] for r in rep["rows"]][3:5] == ["vposer-optimize", f"vposer-optimize, {H.STARTS} starts"]

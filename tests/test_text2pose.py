@@ -105,6 +105,53 @@ def test_lambda_l2_adds_the_mean_squared_latent():
     assert all(p.grad is None for p in list(prior.parameters()) + list(tpa.parameters()))
 
 
+def _tiny_parts():
+    from oohmg_lite.prior import PosePrior, PriorConfig
+    from oohmg_lite.tpa import TPA, TPAConfig
+    torch.manual_seed(0)
+    return (PosePrior(PriorConfig.quick()).eval().requires_grad_(False),
+            TPA(16, TPAConfig.quick()).eval().requires_grad_(False))
+
+
+def test_proposals_the_winner_is_the_best_objective_and_only_winners_learn_without_epsilon():
+    prior, tpa = _tiny_parts()
+    cfg = t2p.Text2PoseConfig.quick()
+    cfg.heads, cfg.wta_epsilon, cfg.lambda_l2 = 4, 0.0, 0.1
+    gen = t2p.TextToPose(16, cfg, prior=prior, tpa=tpa)
+    f = t2p.noise_features(6, 16, torch.Generator().manual_seed(0))
+    gen.eval()
+    z = gen(f)
+    assert z.shape == (6, 4, cfg.latent_dim)
+    obj, pf = t2p.proposal_objective(z.detach(), f, prior, tpa, cfg.lambda_l2)
+    by_hand = F.cosine_similarity(tpa.encode_pose(prior.decode_matrot(z[2, 3:4].detach())), f[2:3]) \
+        - 0.1 * (z[2, 3].detach() ** 2).mean()
+    assert float(obj[2, 3]) == pytest.approx(float(by_hand), abs=1e-5)
+    win = obj.argmax(1)
+    assert torch.allclose(gen.latent(f), z.detach()[torch.arange(6), win], atol=1e-6)  # the winner answers
+    assert len(set(win.tolist())) > 1                                          # different starts win
+    loss, _ = t2p.t2p_loss(gen, f, prior, tpa, cfg)
+    loss.backward()
+    rows = gen.net.out.weight.grad.view(4, cfg.latent_dim, -1).abs().sum((1, 2))
+    lost = [k for k in range(4) if k not in win.tolist()]
+    assert lost and all(float(rows[k]) == 0 for k in lost)                     # epsilon 0: losers get nothing
+    assert all(float(rows[k]) > 0 for k in set(win.tolist()))
+    gen.zero_grad()
+    cfg.wta_epsilon = 0.05
+    t2p.t2p_loss(gen, f, prior, tpa, cfg)[0].backward()
+    assert all(float(r) > 0 for r in gen.net.out.weight.grad.view(4, cfg.latent_dim, -1).abs().sum((1, 2)))
+
+
+def test_one_proposal_is_the_papers_generator():
+    prior, tpa = _tiny_parts()
+    cfg = t2p.Text2PoseConfig.quick()
+    gen = t2p.TextToPose(16, cfg, prior=prior, tpa=tpa).eval()
+    f = t2p.noise_features(5, 16, torch.Generator().manual_seed(1))
+    assert gen(f).shape == (5, cfg.latent_dim) and torch.allclose(gen.latent(f), gen(f), atol=1e-6)
+    cfg.heads = 0
+    with pytest.raises(OohmgError, match="heads"):
+        cfg.check()
+
+
 def test_config_is_checked():
     with pytest.raises(OohmgError, match="mode"):
         t2p.train_text2pose(quick=True, mode="words")
@@ -169,6 +216,26 @@ def test_quick_text_mode_trains_on_the_given_texts(tmp_path):
                                 cache_dir=tmp_path)
     assert model.report["texts"] == len(texts) and len(list(tmp_path.glob("texts_*.pt"))) == 1
     assert model.history["loss"][-1] < model.history["loss"][0]
+
+
+def test_quick_training_with_proposals_saves_loads_and_beats_one_proposal(tmp_path):
+    """The lite preset's proposals, at quick size: the file keeps ``heads``, the loaded generator answers one
+    latent per text (the best of its K), and its winners score higher by TPA than one head trained alike."""
+    import dataclasses
+    _shipped("tpa/tpa_lite.pt", "prior/vposer_lite.pt")
+    assert t2p.Text2PoseConfig.lite().heads == 8 and t2p.Text2PoseConfig.paper().heads == 1
+    cfg = dataclasses.replace(t2p.Text2PoseConfig.quick(), heads=4)
+    model = t2p.train_text2pose(cfg, out=tmp_path / "g.pt", progress=False, evaluate=False)
+    one = t2p.train_text2pose(quick=True, progress=False, evaluate=False)
+    back = t2p.load_text2pose(tmp_path / "g.pt")
+    assert back.config.heads == 4
+    texts = list(t2p.CONCEPT_PROMPTS.values())
+    z = back.latent(texts)
+    assert z.shape == (len(texts), cfg.latent_dim) and torch.equal(z, model.latent(texts))
+    f = back.features(texts)
+    score = {name: float((back.tpa.encode_pose(g.generate(f)) * f).sum(-1).mean()) for name, g in
+             (("four", back), ("one", one))}
+    assert score["four"] > score["one"] + 0.02, score
 
 
 def test_shipped_generator_was_trained_against_the_shipped_tpa_and_prior():

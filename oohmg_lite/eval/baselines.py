@@ -164,9 +164,11 @@ class _TPAOptimizer:
             return (differentiable_pipeline(self.tpa.teacher, full) * f).sum(-1)
         return (self.tpa.encode_pose(body_matrots) * f).sum(-1)
 
-    def _run(self, texts_or_features, init, to_matrots, regulariser):
+    def _run(self, texts_or_features, init, to_matrots, regulariser, repeat: int = 1):
+        """Optimise from ``init(N)``; ``repeat``: each text's feature ``repeat`` times (rows text-major within
+        each repeat: ``N = repeat * texts``), one run per row."""
         f = _text_features(texts_or_features, self.tpa.encode_text)
-        f = f.to(self.tpa.pose_encoder.inp.weight)
+        f = f.to(self.tpa.pose_encoder.inp.weight).repeat(repeat, 1)
         was = self.tpa.training
         self.tpa.eval()  # dropout off: the objective must be deterministic
         try:
@@ -224,25 +226,40 @@ class VPoserOptimize(_TPAOptimizer):
 
     From z = 0 (the prior's mean pose); loss per text ``1 - cos(TPA(decode(z)), f) + lambda_l2 * mean(z^2)``,
     the text-to-pose generator's latent penalty (the paper's lambda_L2 = 0.1, its Table 1).
+    ``starts`` > 1 (the kit's option; the paper's baseline is one start): also from ``starts - 1`` latents
+    drawn from N(0, I) (``seed``), keeping per text the run with the lowest final loss. One start finds the
+    optimum nearest the mean pose; several find better ones (the README's "Several proposals").
     """
 
     def __init__(self, tpa=None, prior=None, steps: int = 1000, lr: float = 0.05, lambda_l2: float = 0.1,
-                 tol: float = 1e-4, patience: int = 10, objective: str = "tpa"):
+                 tol: float = 1e-4, patience: int = 10, objective: str = "tpa", starts: int = 1, seed: int = 0):
         super().__init__(tpa, steps, lr, tol, patience, objective)
+        if starts < 1:
+            raise OohmgError(f"starts must be >= 1, got {starts}")
         if prior is None:
             from ..prior import load_prior
             prior = load_prior()
-        self.prior, self.lambda_l2 = prior, lambda_l2
+        self.prior, self.lambda_l2, self.starts, self.seed = prior, lambda_l2, starts, seed
 
     def generate(self, texts_or_features) -> torch.Tensor:
         was = self.prior.training
         self.prior.eval()
         dev = self.prior.mu.weight
+        d = self.prior.config.latent_dim
+
+        def init(rows):  # the mean pose first (the single-start run), then draws from the prior
+            z0 = torch.zeros(rows, d, dtype=dev.dtype)
+            n = rows // self.starts
+            z0[n:] = torch.randn(rows - n, d, generator=torch.Generator().manual_seed(self.seed))
+            return z0.to(dev)
         try:
-            z = self._run(texts_or_features,
-                          init=lambda n: torch.zeros(n, self.prior.config.latent_dim, device=dev.device, dtype=dev.dtype),
+            z = self._run(texts_or_features, init=init, repeat=self.starts,
                           to_matrots=lambda z: self.prior.decode_matrot(z).to(self.tpa.pose_encoder.inp.weight),
                           regulariser=lambda z: self.lambda_l2 * (z ** 2).mean(1))
+            n = len(z) // self.starts
+            if self.starts > 1:
+                loss = (1 - self.last_run.final_cos).to(z) + self.lambda_l2 * (z ** 2).mean(1)
+                z = z.view(self.starts, n, d)[loss.view(self.starts, n).argmin(0), torch.arange(n)]
             with torch.no_grad():
                 return full_pose(self.prior.decode_axis_angle(z).float().cpu())
         finally:

@@ -23,6 +23,7 @@ from ..posecodes import mirror_concept
 
 FILES = ("texts/paraphrases.jsonl", "texts/paraphrases_heldout.jsonl")
 METHODS = ("matching", "wordless", "text", "vposer-optimize")
+STARTS = 8  # the diagnostic row "vposer-optimize, 8 starts": how good TPA's own optimum is, found from many starts
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -59,7 +60,10 @@ def paraphrase_report(methods=METHODS, files=FILES, seed: int = 0, progress=None
 
     Returns ``{"n": N, "files": [...], "rows": [{"method", "hits", "n", "accuracy", "ci95", "lr_swaps",
     "concepts_never_hit", "pipeline_score", "tpa_pipeline_cos"}, ...]}``; chance is the row
-    ``"random prior pose"`` (a pose decoded from z ~ N(0, I) per text, ``seed``)."""
+    ``"random prior pose"`` (a pose decoded from z ~ N(0, I) per text, ``seed``). With
+    ``"vposer-optimize"`` among ``methods`` also ``"vposer-optimize, 8 starts"`` (``STARTS``): where the
+    single-start optimiser and the generators stop at the optimum nearest the mean pose, this one shows
+    what TPA's objective gives when better optima are found."""
     from .methods import POSE_METHODS, pose_generator
     from ..prior import load_prior
     from ..skeleton import full_pose
@@ -89,6 +93,8 @@ def paraphrase_report(methods=METHODS, files=FILES, seed: int = 0, progress=None
     for m in methods:
         torch.manual_seed(seed)
         row(m, pose_generator(m).generate(texts))   # the optimisers need gradients: no no_grad here
+        if m == "vposer-optimize":
+            row(f"{m}, {STARTS} starts", pose_generator(m, starts=STARTS).generate(texts))
     z = torch.randn(len(texts), prior.config.latent_dim, generator=torch.Generator().manual_seed(seed))
     with torch.no_grad():
         row("random prior pose", full_pose(prior.decode_axis_angle(z).float()))

@@ -9,9 +9,12 @@ POSE_METHODS = ("wordless", "text", "matching", "optimize", "vposer-optimize")
 TEXT_MODE_WEIGHTS = "text2pose/t2p_text_lite.pt"  # made by: train t2p --mode text
 
 
-def pose_generator(method: str, objective: str = "tpa"):
+def pose_generator(method: str, objective: str = "tpa", starts: int = 1):
     """The object whose ``generate(texts) -> (N, 24, 3)`` implements ``method``; ``objective`` is the
-    optimisers' ("tpa", or "pipeline": through the differentiable torch renderer, AvatarCLIP's way)."""
+    optimisers' ("tpa", or "pipeline": through the differentiable torch renderer, AvatarCLIP's way);
+    ``starts``: VPoserOptimize's number of starts (``baselines.VPoserOptimize``)."""
+    if starts != 1 and method != "vposer-optimize":
+        raise OohmgError(f"pose: --starts applies to --method vposer-optimize, not {method}")
     if method not in POSE_METHODS:
         raise OohmgError(f"unknown pose method {method!r}: use one of {', '.join(POSE_METHODS)}")
     if objective != "tpa" and method not in ("optimize", "vposer-optimize"):
@@ -26,4 +29,4 @@ def pose_generator(method: str, objective: str = "tpa"):
     from ..tpa import load_tpa
     if method == "optimize":
         return baselines.Optimize(load_tpa(), objective=objective)
-    return baselines.VPoserOptimize(load_tpa(), load_prior(), objective=objective)
+    return baselines.VPoserOptimize(load_tpa(), load_prior(), objective=objective, starts=starts)
