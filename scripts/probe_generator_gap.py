@@ -4,12 +4,14 @@ the teacher), or *lower* (the generator does not reach the pose the teacher pref
 
 Usage: python scripts/probe_generator_gap.py   (about a minute on 2 cores; shipped weights; prints only)
 
-Measured 2026-12-17 on the shipped lite weights: 52 of the 160 texts; TPA score 0.683 (Matching) against
+Measured 2026-12-17 on the one-proposal wordless generator shipped before the proposals (commit ff4be32;
+the 8-proposal generator after it: 17 texts, TPA 0.693 against 0.684, the generator higher by TPA in 12
+of the 17 but by the pipeline in 7, so what misses remain are now mostly TPA's errors): 52 of the 160 texts; TPA score 0.683 (Matching) against
 0.590 (generator), pipeline (torch renderer) 0.701 against 0.569; the generator's pose scores higher by TPA
 in 19 of the 52 and by the pipeline in 11. So most misses are poses the generator does not reach, not TPA
 fooled: 22 of the 52 are front kicks, kneeling or bending forward, where its poses score 0.26-0.59 by the
 pipeline against Matching's 0.65-0.80 (VPoserOptimize, through the same prior, hits each of those
-concepts at least once).
+concepts at least once). That led to the proposals: scripts/probe_proposals.py.
 """
 from __future__ import annotations
 
