@@ -136,7 +136,7 @@ class Text2PoseConfig:
     def lite(cls) -> "Text2PoseConfig":
         """~12 minutes on a CPU core (measured 760 s, 6000 steps, beside another training); 2.4 MB of weights.
         8 proposals per text (``heads``; the kit's deviation): 79 % on the held-out paraphrases against 54 %
-        with the paper's one (README, "Several proposals"), for ~4x the training time."""
+        with the paper's one (README, "Several proposals"), for ~3x the training time."""
         # One thread, as the shipped weights were trained (two were ~10x slower on a shared two-core machine).
         return cls(hidden=256, blocks=4, heads=8, epochs=6, iters_per_epoch=1000, batch_size=256, threads=1)
 
