@@ -46,26 +46,21 @@ def _emit(obj: dict) -> None:
     _write(json.dumps(obj, separators=(",", ":")) + "\n")
 
 
-def _seed(text: str) -> int:
-    """argparse type of --seed: an integer in [0, 2**63)."""
-    try:
-        seed = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if not 0 <= seed < 2**63:
-        raise argparse.ArgumentTypeError(f"{text} is outside [0, 2**63)")
-    return seed
+def _int_in(lo: int, hi: int, shown: str):
+    """An argparse type: an integer in [lo, hi], refused as "outside ``shown``"."""
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+        if not lo <= n <= hi:
+            raise argparse.ArgumentTypeError(f"{text} is outside {shown}")
+        return n
+    return parse
 
 
-def _starts(text: str) -> int:
-    """argparse type of pose --starts: an integer in [1, 64]."""
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if not 1 <= n <= 64:
-        raise argparse.ArgumentTypeError(f"{text} is outside [1, 64]")
-    return n
+_seed = _int_in(0, 2**63 - 1, "[0, 2**63)")  # --seed
+_starts = _int_in(1, 64, "[1, 64]")           # pose --starts
 
 
 def _round(t, nd=4):

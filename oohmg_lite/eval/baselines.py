@@ -246,6 +246,7 @@ class VPoserOptimize(_TPAOptimizer):
         self.prior.eval()
         dev = self.prior.mu.weight
         d = self.prior.config.latent_dim
+        penalty = lambda z: self.lambda_l2 * (z ** 2).mean(1)  # noqa: E731  (per run; also picks the best start)
 
         def init(rows):  # the mean pose first (the single-start run), then draws from the prior
             z0 = torch.zeros(rows, d, dtype=dev.dtype)
@@ -255,10 +256,10 @@ class VPoserOptimize(_TPAOptimizer):
         try:
             z = self._run(texts_or_features, init=init, repeat=self.starts,
                           to_matrots=lambda z: self.prior.decode_matrot(z).to(self.tpa.pose_encoder.inp.weight),
-                          regulariser=lambda z: self.lambda_l2 * (z ** 2).mean(1))
+                          regulariser=penalty)
             n = len(z) // self.starts
             if self.starts > 1:
-                loss = (1 - self.last_run.final_cos).to(z) + self.lambda_l2 * (z ** 2).mean(1)
+                loss = (1 - self.last_run.final_cos).to(z) + penalty(z)
                 z = z.view(self.starts, n, d)[loss.view(self.starts, n).argmin(0), torch.arange(n)]
             with torch.no_grad():
                 return full_pose(self.prior.decode_axis_angle(z).float().cpu())
