@@ -337,9 +337,9 @@ def _default_out(a) -> Path:
     shipped = STAGES[a.stage][4]
     if a.stage in ("t2p", "text2pose") and a.mode not in (None, "random"):
         shipped = f"text2pose/t2p_{a.mode.replace('+', '_')}_lite.pt"
-    if a.config == "lite" and not a.quick and not a.set and not a.teacher:
+    if a.config == "lite" and not a.quick and not a.set and not a.teacher and not a.amass:
         return assets_dir() / shipped
-    suffix = "_quick" if a.quick else ""
+    suffix = ("_quick" if a.quick else "") + ("_amass" if a.amass else "")  # AMASS data never replaces a shipped file
     if a.teacher:  # another teacher's TPA never replaces the shipped one
         from .teacher_hf import slug
         suffix += "_" + slug(a.teacher)
@@ -432,6 +432,8 @@ def cmd_train(a) -> None:
     given = [f"--{k.replace('_', '-')}" for k in ("mode", "loss", "lambda_l2") if getattr(a, k) is not None]
     if given and a.stage not in ("t2p", "text2pose"):
         raise OohmgError(f"{' and '.join(given)}: options of train t2p only, not of train {a.stage}")
+    if a.amass and a.stage not in ("motion", "motion-vae"):
+        raise OohmgError(f"--amass: an option of train motion and train motion-vae only, not of train {a.stage}")
     if a.ckpt_every is not None and a.ckpt_every < 1:
         raise OohmgError(f"--ckpt-every must be at least 1, got {a.ckpt_every}")
     if a.ckpt_every is not None and a.stage == "teacher":
@@ -458,13 +460,15 @@ def cmd_train(a) -> None:
         train.CKPT_EVERY = a.ckpt_every
     if a.stage in ("t2p", "text2pose"):
         kwargs.update({k: v for k, v in (("mode", a.mode), ("loss", a.loss), ("lambda_l2", a.lambda_l2)) if v is not None})
+    if a.amass:
+        kwargs["amass"] = a.amass
     from .train import cleanup, init_distributed, is_main
     init_distributed()            # no-op unless launched by torchrun
     try:  # quick=False: --quick is in config already, under the --set overrides
         if a.stage == "tpa" and (a.teacher or config.teacher) != "mini":
             _train_tpa_for(a.teacher or config.teacher, config, **kwargs)
         else:
-            getattr(mod, fn)(config, quick=False, **kwargs)
+            model = getattr(mod, fn)(config, quick=False, **kwargs)
     except (ValueError, RuntimeError, ZeroDivisionError, IndexError, AssertionError) as e:
         if not a.set:  # without overrides it is a bug: keep the traceback
             raise
@@ -476,6 +480,10 @@ def cmd_train(a) -> None:
     if is_main():
         ckpt.unlink(missing_ok=True)  # out is written: the next run trains afresh
         print(f"wrote {out}", file=sys.stderr)
+        if a.amass:
+            m = model.amass
+            print(f"trained on {m['clips']} AMASS clips besides the shipped ones ({m['seconds']:g} s at {m['fps']:g} "
+                  f"fps); skipped {len(m['skipped'])} shorter than {config.min_len} frames", file=sys.stderr)
 
 
 def cmd_experiment(a) -> None:
@@ -590,6 +598,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--ckpt-every", dest="ckpt_every", type=int, metavar="STEPS",
                    help="checkpoint interval (default 1000 steps). The checkpoint is OUT.ckpt beside the weights "
                         "until they are written: rerunning the same command after a crash resumes from it")
+    s.add_argument("--amass", action="append", metavar="PATH",
+                   help="motion, motion-vae: also train on AMASS motions (repeatable): an .npz file, or a folder "
+                        "searched recursively for *.npz (sorted; shape.npz and *_stagei.npz skipped). Each is "
+                        "named amass:<path stem relative to the folder>, resampled to the model's fps like the "
+                        "shipped clips, and skipped if shorter than the config's min_len frames at that fps; "
+                        "val_clips stay held out. Recorded in the weights' meta; default --out runs/")
     s.add_argument("--teacher", metavar="NAME", help="tpa: distil from this teacher (" + TEACHER_HELP + "); first "
                    "re-encodes the bank's poses with it into runs/banks/ (once); writes runs/tpa_CONFIG_NAME.pt")
     s.set_defaults(fn=cmd_train)

@@ -198,6 +198,8 @@ def load_amass(path: str | Path, name: str | None = None,
     """
     path = Path(path)
     try:
+        if path.is_file() and not zipfile.is_zipfile(path):  # numpy would guess "pickled data" (or read a .npy)
+            raise ValueError("not a zip archive")
         with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}
     except FileNotFoundError:
@@ -230,3 +232,40 @@ def load_amass(path: str | Path, name: str | None = None,
     pose[:, 0] = matrix_to_axis_angle(Rw @ axis_angle_to_matrix(pose[:, 0]))
     pelvis = torch.from_numpy(trans.astype(np.float32)) + torch.tensor(pelvis_offset)
     return Clip(name=name or path.stem, fps=fps, pose=pose, trans=pelvis @ Rw.T)
+
+
+AMASS_PREFIX = "amass:"  # names of AMASS clips start with it: none can clash with a shipped clip's
+
+
+def _amass_files(paths) -> list[tuple[Path, str]]:
+    """``(file, clip name)`` of every AMASS ``.npz`` that :func:`load_amass_dir` reads, in its order."""
+    found = []
+    for given in paths:
+        p = Path(given)
+        if p.is_dir():
+            files = sorted(f for f in p.rglob("*.npz") if f.is_file()
+                           and f.name != "shape.npz" and not f.name.endswith("_stagei.npz"))
+            if not files:
+                raise OohmgError(f"AMASS folder {given} holds no motion .npz file (searched recursively)")
+            found += [(f, f.relative_to(p).with_suffix("").as_posix()) for f in files]
+        elif p.is_file():
+            found.append((p, p.stem))
+        else:
+            raise OohmgError(f"AMASS path {given} does not exist")
+    return found
+
+
+def load_amass_dir(paths) -> list[Clip]:
+    """Every AMASS clip under ``paths``: each an ``.npz`` file, or a folder searched recursively for
+    ``*.npz`` (sorted; AMASS's per-subject ``shape.npz`` and SMPL-X ``*_stagei.npz`` hold no motion and are
+    skipped), read with :func:`load_amass`. For ``train motion --amass``: the clips are named
+    ``amass:<path stem, relative to the folder given>`` so that none clashes with a shipped clip, and keep
+    their own frame rate (``motion_train.motion_sequences`` resamples every clip to the model's)."""
+    clips, where = [], {}
+    for f, stem in _amass_files(paths):
+        name = AMASS_PREFIX + stem
+        if name in where:
+            raise OohmgError(f"AMASS files {where[name]} and {f} would both be clip {name!r}; give only one")
+        where[name] = f
+        clips.append(load_amass(f, name=name))
+    return clips

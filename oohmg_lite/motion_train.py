@@ -4,8 +4,8 @@ The model is ``motion``, a frame of motion ``motion_features``; this module is h
 how well it does, top to bottom:
 
 - data: ``motion_sequences`` (every clip and its mirror at several speeds, as feature sequences, the
-  held-out clips apart) and ``make_batch_fn`` (random crops and key-frame masks: Sec. 1's "randomly
-  masks motion");
+  held-out clips apart; ``amass_clips``: a user's AMASS files besides the shipped clips) and
+  ``make_batch_fn`` (random crops and key-frame masks: Sec. 1's "randomly masks motion");
 - ``motion_loss``: the reconstruction error of every real frame plus λ_KL times the KL divergence;
 - evaluation: ``evaluate_completion`` / ``evaluate_gaps`` (completion from key frames, against
   ``lerp_feature_keys``, the Interpolation baseline), ``mean_acceleration`` (jitter), ``evaluate_vae``;
@@ -72,6 +72,24 @@ def motion_sequences(config: MotionConfig, clips=None) -> dict[str, list[torch.T
                     out["val"].append(f[cut:])
                     out["val_names"].append(f"{cc.name}@{s}[{cut}:]")
     return out
+
+
+def amass_clips(paths, config: MotionConfig) -> tuple[list[data.Clip], dict]:
+    """The AMASS clips under ``paths`` (``data.load_amass_dir``) to train on besides the shipped ones, and
+    what the weights' metadata records of them: the paths as given, the clips' count, frames and seconds
+    at ``config.fps``. A clip shorter than ``config.min_len`` frames at that rate (the shortest crop
+    ``make_batch_fn`` draws) is skipped and named under ``skipped``; none left is an ``OohmgError``."""
+    paths = [str(p) for p in paths]
+    frames = lambda c: round(c.duration * config.fps) + 1  # noqa: E731  (the length data.resample gives)
+    clips, skipped = [], []
+    for c in data.load_amass_dir(paths):
+        (clips if frames(c) >= config.min_len else skipped).append(c)
+    if not clips:
+        raise OohmgError(f"no AMASS clip under {', '.join(paths)} lasts {config.min_len} frames at "
+                         f"{config.fps:g} fps (the shortest training crop)")
+    n = sum(frames(c) for c in clips)
+    return clips, {"paths": paths, "clips": len(clips), "frames": n, "seconds": round(n / config.fps, 1),
+                   "fps": config.fps, "skipped": [c.name for c in skipped]}
 
 
 CYCLE_M = 0.08         # a clip whose last frame's body is this close to its first (mean per joint) is a cycle
@@ -297,14 +315,18 @@ def evaluate_vae(model: MotionVAE, seqs: list[torch.Tensor], min_len: int = 16) 
 # ------------------------------------------------------------------------------------------- training
 def train_motion(config: MotionConfig | None = None, quick: bool = False, out: str | Path | None = None,
                  vae: bool = False, progress: bool = True, ckpt_path: str | Path | None = None,
-                 register: bool = False, clips=None) -> MaskedMotionModel:
+                 register: bool = False, clips=None, amass=None) -> MaskedMotionModel:
     """Train the masked motion model (or, with ``vae`` / ``config.vae``, the motion VAE) with ``train.fit``
     (runs under ``torchrun``). Saves to ``out`` with the held-out errors in the metadata; with
-    ``register`` the file (inside ``assets/``) is recorded in the manifest."""
+    ``register`` the file (inside ``assets/``) is recorded in the manifest. ``clips``: default the shipped
+    ones; ``amass``: AMASS files or folders whose clips are trained on besides them (``amass_clips``,
+    recorded in the metadata under ``amass``); ``config.val_clips`` stay held out either way."""
     clock = time.time()
     vae = vae or (config is not None and config.vae)
     config = MotionConfig.quick(vae) if quick else replace(config or MotionConfig.lite(vae), vae=vae)
-    seqs = motion_sequences(config, clips)
+    clips = data.load_clips() if clips is None else list(clips)
+    extra, amass_meta = amass_clips(amass, config) if amass else ([], None)
+    seqs = motion_sequences(config, clips + extra)
     torch.manual_seed(config.seed)
     model = (MotionVAE if vae else MaskedMotionModel)(config)
     model.set_normalisation(torch.cat(seqs["train"]))
@@ -318,6 +340,7 @@ def train_motion(config: MotionConfig | None = None, quick: bool = False, out: s
                      desc="motion-vae" if vae else "motion")
     model.eval()
     model.history = hist
+    model.amass = amass_meta
     if train.is_main():
         if vae:
             held = {"train_recon_m": evaluate_vae(model, seqs["train"]),
@@ -333,6 +356,8 @@ def train_motion(config: MotionConfig | None = None, quick: bool = False, out: s
                      if config.val_clips else f"last {config.val_fraction:.0%} of every clip")
             meta = {"steps": config.steps, "final_loss": hist["loss"][-1] if hist["loss"] else None,
                     "held_out": held, "val_split": split, "train_s": round(time.time() - clock, 1)}
+            if amass_meta:
+                meta["amass"] = amass_meta
             train.save_weights(model, out, config, **meta)
             name = train.asset_name(out, register)
             if name is not None:

@@ -9,6 +9,7 @@ import torch
 from PIL import Image
 
 from oohmg_lite import skeleton
+from test_motion_train import write_amass  # a helper, not a test: nothing is collected twice
 
 
 def run(*args, timeout=300):
@@ -161,3 +162,63 @@ def test_motion_contract_keys_and_export(tmp_path):
 ])
 def test_text_commands_bad_input(args, needles):
     assert_clean_error(run(*args), *needles)
+
+
+# --- train motion --amass ------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("stage", ["motion", "motion-vae"])
+def test_train_motion_on_amass_records_the_clips(tmp_path, stage):
+    """A quick run (5 steps) on two AMASS files besides the shipped clips: the weights' meta names them."""
+    d = tmp_path / "amass"
+    (d / "sub").mkdir(parents=True)
+    write_amass(d / "sub" / "walk_poses.npz", T=241, fps=60)    # 81 frames at 20 fps
+    write_amass(d / "jog.npz", T=121, fps=120)                  # 21
+    out = tmp_path / "m.pt"
+    res = run("train", stage, "--quick", "--amass", str(d), "--out", str(out), "--set", "steps=5")
+    assert res.returncode == 0, res.stderr
+    assert "trained on 2 AMASS clips" in res.stderr
+    from oohmg_lite.train import read_weights
+    meta = read_weights(out)["meta"]
+    assert meta["amass"] == {"paths": [str(d)], "clips": 2, "frames": 102, "seconds": 5.1, "fps": 20.0,
+                             "skipped": []}
+    if stage == "motion":  # 12 shipped clips in training (3 held out) and 2 AMASS ones, mirrored, at 5 speeds
+        assert meta["held_out"]["train_3keys"]["sequences"] == (12 + 2) * 2 * 5
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["amass", "m.pt"]   # the checkpoint is gone
+
+
+@pytest.mark.parametrize("case,needles", [
+    ("missing", ["AMASS path", "nowhere", "does not exist"]),
+    ("empty", ["AMASS folder", "holds no motion .npz"]),
+    ("corrupt", ["cannot read AMASS file", "bad.npz"]),
+    ("no poses", ["AMASS file", "shape_only.npz", "no 'poses'"]),
+    ("too short", ["no AMASS clip", "lasts 8 frames"]),
+    ("tpa", ["--amass", "not of train tpa"]),
+])
+def test_train_amass_bad_input_one_line_no_file(tmp_path, case, needles):
+    d = tmp_path / "in"
+    d.mkdir()
+    if case == "corrupt":
+        write_amass(d / "good.npz")
+        (d / "bad.npz").write_bytes(b"not a zip file")
+    elif case == "no poses":
+        np.savez(d / "shape_only.npz", betas=np.zeros(16))
+    elif case in ("too short", "tpa"):
+        write_amass(d / "blip.npz", T=10, fps=60)
+    path = d / "nowhere" if case == "missing" else d
+    outdir = tmp_path / "out"
+    outdir.mkdir()
+    res = run("train", "tpa" if case == "tpa" else "motion", "--quick", "--amass", str(path),
+              "--out", str(outdir / "m.pt"))
+    assert_clean_error(res, *needles)
+    assert list(outdir.iterdir()) == []
+
+
+def test_train_on_amass_never_replaces_the_shipped_weights():
+    """Without --out, `train motion` (lite) writes the shipped assets/motion/motion_lite.pt; with --amass it
+    writes runs/ instead, as --quick and --set do."""
+    from oohmg_lite import cli
+    from oohmg_lite.assets import REPO_ROOT, assets_dir
+    a = cli.build_parser().parse_args(["train", "motion"])
+    assert cli._default_out(a) == assets_dir() / "motion/motion_lite.pt"
+    a = cli.build_parser().parse_args(["train", "motion", "--amass", "x", "--amass", "y"])
+    assert a.amass == ["x", "y"] and cli._default_out(a) == REPO_ROOT / "runs" / "motion_lite_amass.pt"

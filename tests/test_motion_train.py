@@ -1,4 +1,7 @@
 """Training and evaluating the motion model (supplementary Sec. 1): data, the loss, held-out completion."""
+import math
+
+import numpy as np
 import pytest
 import torch
 
@@ -25,6 +28,58 @@ def test_held_out_clips_are_whole_and_unseen(seqs):
     assert all(len(s) <= 60 for s in seqs["val"]) and sum(len(s) >= 40 for s in seqs["val"]) >= 6
     with pytest.raises(OohmgError, match="val_clips"):
         mt.motion_sequences(motion.MotionConfig(val_clips=("moonwalk",)))
+
+
+def write_amass(path, T=241, fps=60.0):
+    """A synthetic AMASS file (SMPL+H, z up, as ``tests/test_data.py``'s ``_write_amass``) of ``T`` frames:
+    a body standing upright walking forward at 1 m/s, hips and knees swinging once a second, while both
+    arms rise and the spine bends over the whole clip (so that it is no cycle that ``_looped`` repeats)."""
+    t = np.arange(T) / fps
+    ramp = t / t[-1]
+    poses = np.zeros((T, 156), np.float32)
+    poses[:, :3] = (math.pi / 2, 0.0, 0.0)               # AMASS's standing root
+    swing = 0.4 * np.sin(2 * math.pi * t)
+    poses[:, 3 * 1], poses[:, 3 * 2] = swing, -swing     # hips about x, in opposition
+    poses[:, 3 * 4], poses[:, 3 * 5] = 0.3 + swing.clip(0), 0.3 + (-swing).clip(0)   # knees bend on the swing
+    poses[:, 3 * 16 + 2], poses[:, 3 * 17 + 2] = -1.2 * ramp, 1.2 * ramp            # shoulders raise the arms
+    poses[:, 3 * 3] = 0.5 * ramp                         # spine1 bends forward
+    trans = np.stack([np.zeros(T), -t, np.full(T, 0.9)], 1).astype(np.float32)    # -y in AMASS: the kit's +z
+    np.savez(path, poses=poses, trans=trans, mocap_framerate=np.array(fps), betas=np.zeros(16, np.float32))
+    return path
+
+
+def test_amass_clips_train_besides_the_shipped_ones(tmp_path, seqs):
+    """``amass_clips``: files found recursively in sorted order, named ``amass:<relative stem>``, each at
+    its own rate until ``motion_sequences`` resamples it to the model's 20 fps; every clip adds itself and
+    its mirror at each speed, and the held-out clips stay held out."""
+    d = tmp_path / "amass"
+    (d / "sub").mkdir(parents=True)
+    write_amass(d / "sub" / "walk_poses.npz", T=241, fps=60)    # 4 s
+    write_amass(d / "jog.npz", T=121, fps=120)                  # 1 s
+    write_amass(d / "blip.npz", T=10, fps=60)                   # 0.15 s: 4 frames at 20 fps, under min_len 8
+    for shape in ("shape.npz", "neutral_stagei.npz"):             # AMASS's per-subject shapes: no motion
+        np.savez(d / "sub" / shape, betas=np.zeros(16))
+    cfg = motion.MotionConfig.lite()
+    extra, meta = mt.amass_clips([d], cfg)
+    assert [c.name for c in extra] == ["amass:jog", "amass:sub/walk_poses"] and [c.fps for c in extra] == [120, 60]
+    assert meta == {"paths": [str(d)], "clips": 2, "frames": 21 + 81, "seconds": 5.1, "fps": 20.0,
+                    "skipped": ["amass:blip"]}
+    more = mt.motion_sequences(cfg, data.load_clips() + extra)
+    assert len(more["train"]) == len(seqs["train"]) + 2 * 2 * len(cfg.speeds)      # clip and mirror per speed
+    assert more["val_names"] == seqs["val_names"]                                   # the same held-out windows
+    assert all(torch.equal(a, b) for a, b in zip(more["val"], seqs["val"]))
+    held = {n.split("@")[0] for n in more["names"]} & {c + m for c in cfg.val_clips for m in ("", "_mirror")}
+    assert held == set()
+    lengths = dict(zip(more["names"], map(len, more["train"])))
+    assert lengths["amass:sub/walk_poses@1.0"] == lengths["amass:sub/walk_poses_mirror@1.0"] == 81  # 241 * 20 / 60
+    assert lengths["amass:jog@1.0"] == 21 and lengths["amass:sub/walk_poses@1.4"] == 58              # 4 s / 1.4
+    walk = data.resample(extra[1], cfg.fps)
+    assert torch.allclose(more["train"][more["names"].index("amass:sub/walk_poses@1.0")],
+                          mf.to_features(walk.pose, walk.trans, cfg.fps))
+    with pytest.raises(OohmgError, match="no AMASS clip .* lasts 8 frames"):
+        mt.amass_clips([d / "blip.npz"], cfg)
+    with pytest.raises(OohmgError, match="would both be clip 'amass:jog'"):
+        mt.amass_clips([d, d / "jog.npz"], cfg)
 
 
 def test_quick_training_loss_falls(tmp_path, one_thread):
