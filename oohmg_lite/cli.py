@@ -61,6 +61,8 @@ def _int_in(lo: int, hi: int, shown: str):
 
 _seed = _int_in(0, 2**63 - 1, "[0, 2**63)")  # --seed
 _starts = _int_in(1, 64, "[1, 64]")           # pose --starts
+_size = _int_in(8, 4096, "[8, 4096]")         # render / demo --size
+SIZE_HELP = "each view's width and height in pixels, 8-4096 (default 224)"
 
 
 def _round(t, nd=4):
@@ -93,7 +95,11 @@ def cmd_clip(a) -> None:
     if a.list:
         if a.name:
             raise OohmgError("clip: give a clip NAME or --list, not both")
-        _write("\n".join(data.list_clips()) + "\n")
+        if a.jsonl:  # one object per clip: its name, frame rate and length
+            for c in (data.load_clip(n) for n in data.list_clips()):
+                _emit({"name": c.name, "fps": c.fps, "frames": len(c)})
+        else:
+            _write("\n".join(data.list_clips()) + "\n")
         return
     if not a.name:
         raise OohmgError("clip: give a clip NAME or --list")
@@ -141,11 +147,17 @@ def cmd_demo(a) -> None:
 BATCH = 64  # texts encoded at a time: a long --file prints its first results at once, in bounded memory
 
 
-def _clean_texts(texts: list[str]) -> list[str]:
+def _clean_texts(texts: list[str], where: list[str]) -> list[str]:
     """Texts as typed, less a byte-order mark, then the teacher's rules (which refuse invalid bytes and
-    texts of only invisible characters)."""
+    texts of only invisible characters); an error names the text as ``where`` does ("FILE line 4")."""
     from .texts import check_texts
-    return check_texts([t.strip().lstrip("\ufeff").strip() for t in texts])
+    out = []
+    for t, w in zip(texts, where):
+        try:
+            out += check_texts([t.strip().lstrip("\ufeff").strip()])
+        except OohmgError as e:
+            raise OohmgError(str(e).replace("texts[0]", w, 1)) from None
+    return out
 
 
 def _read_texts(a) -> list[str]:
@@ -155,16 +167,15 @@ def _read_texts(a) -> list[str]:
     if a.file:
         try:
             with open(a.file, encoding="utf-8-sig") as f:  # -sig: a byte-order mark is not part of line 1
-                texts = [line.strip() for line in f if line.strip()]
+                rows = [(n, line.strip()) for n, line in enumerate(f, 1) if line.strip()]
         except (OSError, UnicodeDecodeError) as e:
             raise OohmgError(f"cannot read {a.file}: {getattr(e, 'strerror', None) or e}") from None
-        if not texts:
+        if not rows:
             raise OohmgError(f"{a.file} holds no text")
-    else:
-        texts = a.texts
-        if not texts:
-            raise OohmgError("give at least one TEXT, or --file FILE")
-    return _clean_texts(texts)
+        return _clean_texts([t for _, t in rows], [f"{a.file} line {n}" for n, _ in rows])
+    if not a.texts:
+        raise OohmgError("give at least one TEXT, or --file FILE")
+    return _clean_texts(a.texts, [f"TEXT {i}" if len(a.texts) > 1 else "the text" for i in range(1, len(a.texts) + 1)])
 
 
 def _batches(texts: list[str]):
@@ -200,12 +211,13 @@ def cmd_retrieve(a) -> None:
 
 def cmd_pose(a) -> None:
     import torch
-    if a.seed is not None:
-        raise OohmgError("pose: --seed changes nothing: every pose method is deterministic (the generators map "
-                         "a text to one pose, the optimisers start from the rest pose); leave it out")
+    if a.seed is not None and a.starts == 1:
+        raise OohmgError("pose: --seed changes nothing here: every pose method is deterministic (the generators map "
+                         "a text to one pose, the optimisers start from the mean pose); it seeds the starts of "
+                         "--method vposer-optimize --starts N above 1")
     texts = _read_texts(a)
     torch.manual_seed(0)
-    gen = pose_generator(a.method, a.objective, a.starts)
+    gen = pose_generator(a.method, a.objective, a.starts, seed=a.seed or 0)
     for batch in _batches(texts):
         for t, p in zip(batch, gen.generate(batch)):
             _emit({"text": t, "method": a.method, **_pose_record(p)})
@@ -232,7 +244,7 @@ def _parse_keys(keys: list[str], frames: int) -> list[tuple[int, str]]:
             raise OohmgError(f"--key {k!r}: frame {f} has two keys")
         seen.add(f)
         out.append((f, text.strip()))
-    texts = _clean_texts([t for _, t in out])
+    texts = _clean_texts([t for _, t in out], [f"the text of --key {f}" for f, _ in out])
     return sorted((f, t) for (f, _), t in zip(out, texts))
 
 
@@ -518,24 +530,25 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
 
     s = sub.add_parser("clip", help="list the mocap clips or print one as JSON")
-    s.add_argument("name", nargs="?")
-    s.add_argument("--list", action="store_true")
-    s.add_argument("--jsonl", action="store_true", help="one JSON object per line (the default output)")
+    s.add_argument("name", nargs="?", help="the clip to print: its joint positions per frame (see --list)")
+    s.add_argument("--list", action="store_true", help="the clip names, one per line (with --jsonl: "
+                   "{name, fps, frames} per clip)")
+    s.add_argument("--jsonl", action="store_true", help="one JSON object per line (the default output of NAME)")
     s.set_defaults(fn=cmd_clip)
 
     s = sub.add_parser("render", help="render one frame of a clip with the paper's 5-camera rig")
-    s.add_argument("--clip", required=True)
-    s.add_argument("--frame", type=int, default=0)
-    s.add_argument("--out", required=True)
-    s.add_argument("--size", type=int, default=224)
+    s.add_argument("--clip", required=True, help="a clip name (clip --list)")
+    s.add_argument("--frame", type=int, default=0, help="the frame to render (default 0)")
+    s.add_argument("--out", required=True, metavar="FILE.png", help="the 5 views side by side")
+    s.add_argument("--size", type=_size, default=224, metavar="PX", help=SIZE_HELP)
     s.set_defaults(fn=cmd_render)
 
     s = sub.add_parser("demo", help="headless demo: a clip's 5-view render (PNG) and its animation (GIF)")
-    s.add_argument("--clip", default="walk")
-    s.add_argument("--frame", type=int, default=None)
-    s.add_argument("--png", default="demo.png")
-    s.add_argument("--gif", default="demo.gif")
-    s.add_argument("--size", type=int, default=224)
+    s.add_argument("--clip", default="walk", help="a clip name (clip --list; default walk)")
+    s.add_argument("--frame", type=int, default=None, help="the frame of the PNG (default: the middle one)")
+    s.add_argument("--png", default="demo.png", metavar="FILE", help="the 5-view render (default ./demo.png)")
+    s.add_argument("--gif", default="demo.gif", metavar="FILE", help="the animation (default ./demo.gif)")
+    s.add_argument("--size", type=_size, default=224, metavar="PX", help=SIZE_HELP)
     s.set_defaults(fn=cmd_demo)
 
     s = sub.add_parser("retrieve", help="zero-shot retrieval: the bank pose that best matches each text")
@@ -553,10 +566,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="for the optimisers: TPA's cosine (default) or the original pipeline's, through the "
                         "differentiable torch renderer (AvatarCLIP's way; seconds per text)")
     s.add_argument("--starts", type=_starts, default=1, metavar="N",
-                   help="for vposer-optimize: also start from N-1 latents drawn from the prior (seeded) and keep "
-                        "each text's best run (default 1, the paper's baseline: from the mean pose)")
+                   help="for vposer-optimize, 1-64: also start from N-1 latents drawn from the prior (--seed) and "
+                        "keep each text's best run (default 1, the paper's baseline: from the mean pose)")
     s.add_argument("--seed", type=_seed, default=None,
-                   help="refused: every pose method is deterministic, so a seed would change nothing")
+                   help="with --starts above 1: the seed of the starts drawn from the prior (default 0); refused "
+                        "otherwise, since every pose method is deterministic and a seed would change nothing")
     s.add_argument("--jsonl", action="store_true", help="one JSON object per text (the default output)")
     s.set_defaults(fn=cmd_pose)
 
@@ -580,7 +594,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--method", choices=MOTION_METHODS, default="oohmg")
     s.add_argument("--jsonl", action="store_true", help="one JSON object per motion (the default output)")
     s.add_argument("--bvh", metavar="FILE", help="also write BVH (FILE_0.bvh, FILE_1.bvh... for several)")
-    s.add_argument("--glb", metavar="FILE", help="also write a glTF binary of the mannequin's animation")
+    s.add_argument("--glb", metavar="FILE", help="also write a glTF binary of the mannequin's animation "
+                                                    "(FILE_0.glb, FILE_1.glb... for several)")
     s.set_defaults(fn=cmd_motion)
 
     s = sub.add_parser("train", help="train a stage from scratch (resumable; runs under torchrun too)",

@@ -32,6 +32,13 @@ def test_clip_list():
     assert {"walk", "run", "backflip", "cartwheel", "getup_facedown"} <= set(names)
 
 
+def test_clip_list_jsonl():
+    objs = [json.loads(line) for line in run("clip", "--list", "--jsonl").stdout.splitlines()]
+    assert len(objs) == 15 and all(set(o) == {"name", "fps", "frames"} for o in objs)
+    walk = next(o for o in objs if o["name"] == "walk")
+    assert walk["fps"] > 0 and walk["frames"] == len(json.loads(run("clip", "walk").stdout)["joints"])
+
+
 def test_clip_jsonl_contract():
     out = run("clip", "walk", "--jsonl")
     lines = out.stdout.strip().splitlines()
@@ -83,6 +90,8 @@ def test_motion_root_path_on_the_command_line():
     (("render", "--clip", "walk", "--frame", "-1", "--out", "X"), ["out of range"]),
     (("render", "--clip", "walk", "--out", "/nonexistent-dir/x.png"), ["cannot write"]),
     (("clip",), ["--list"]),
+    (("render", "--clip", "walk", "--size", "0", "--out", "X"), ["--size", "[8, 4096]"]),
+    (("demo", "--size", "5000", "--png", "X"), ["--size", "[8, 4096]"]),
     (("train", "nothing"), ["invalid choice"]),
 ])
 def test_bad_input_one_line_no_file(tmp_path, args, needles):
@@ -133,6 +142,27 @@ def test_pose_starts_applies_to_vposer_optimize_only():
     assert len(objs) == 1 and objs[0]["method"] == "vposer-optimize" and np.array(objs[0]["joints"]).shape == (24, 3)
     assert_clean_error(run("pose", "x", "--starts", "3"), "--starts applies to --method vposer-optimize")
     assert_clean_error(run("pose", "x", "--method", "vposer-optimize", "--starts", "0"), "--starts", "[1, 64]")
+
+
+def test_pose_seed_draws_other_starts():
+    """--seed seeds VPoserOptimize's extra starts: the same seed the same pose, another seed another;
+    with one start, or another method, it changes nothing and is refused."""
+    def joints(*extra):
+        (o,) = _lines(run("pose", "kicking forward with the right leg", "--method", "vposer-optimize",
+                          "--starts", "3", "--jsonl", *extra))
+        return np.array(o["joints"])
+    default, zero, seven = joints(), joints("--seed", "0"), joints("--seed", "7")
+    assert np.array_equal(default, zero) and not np.allclose(default, seven, atol=1e-3)
+    assert_clean_error(run("pose", "x", "--seed", "3"), "--seed changes nothing", "--starts")
+    assert_clean_error(run("pose", "x", "--method", "vposer-optimize", "--seed", "3"), "--seed changes nothing")
+
+
+def test_text_errors_name_the_line_or_argument(tmp_path):
+    f = tmp_path / "texts.txt"
+    f.write_text("a person kneeling\n\n   \n" + "a" * 1500 + "\n")
+    assert_clean_error(run("pose", "--file", str(f)), f"{f} line 4 has 1500 characters")
+    assert_clean_error(run("pose", "kneeling", "\u200b"), "TEXT 2 has only invisible characters")
+    assert_clean_error(run("pose", "   "), "the text is empty")
 
 
 def test_motion_contract_keys_and_export(tmp_path):

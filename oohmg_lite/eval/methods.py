@@ -9,10 +9,11 @@ POSE_METHODS = ("wordless", "text", "matching", "optimize", "vposer-optimize")
 TEXT_MODE_WEIGHTS = "text2pose/t2p_text_lite.pt"  # made by: train t2p --mode text
 
 
-def pose_generator(method: str, objective: str = "tpa", starts: int = 1):
+def pose_generator(method: str, objective: str = "tpa", starts: int = 1, seed: int = 0):
     """The object whose ``generate(texts) -> (N, 24, 3)`` implements ``method``; ``objective`` is the
     optimisers' ("tpa", or "pipeline": through the differentiable torch renderer, AvatarCLIP's way);
-    ``starts``: VPoserOptimize's number of starts (``baselines.VPoserOptimize``)."""
+    ``starts`` / ``seed``: VPoserOptimize's number of starts and the seed of those drawn from the prior
+    (``baselines.VPoserOptimize``)."""
     if starts != 1 and method != "vposer-optimize":
         raise OohmgError(f"pose: --starts applies to --method vposer-optimize, not {method}")
     if method not in POSE_METHODS:
@@ -29,4 +30,4 @@ def pose_generator(method: str, objective: str = "tpa", starts: int = 1):
     from ..tpa import load_tpa
     if method == "optimize":
         return baselines.Optimize(load_tpa(), objective=objective)
-    return baselines.VPoserOptimize(load_tpa(), load_prior(), objective=objective, starts=starts)
+    return baselines.VPoserOptimize(load_tpa(), load_prior(), objective=objective, starts=starts, seed=seed)
