@@ -112,6 +112,12 @@ def mirror_clip(clip: Clip) -> Clip:
     return Clip(name=clip.name + "_mirror", fps=clip.fps, pose=mirror_pose(clip.pose), trans=trans)
 
 
+def reverse_clip(clip: Clip) -> Clip:
+    """The clip played backwards, named ``<name>_reversed``: the same poses and path in the opposite order
+    (a get-up is a fall reversed; the velocities change sign, gravity's timing does not reverse)."""
+    return Clip(name=clip.name + "_reversed", fps=clip.fps, pose=clip.pose.flip(0), trans=clip.trans.flip(0))
+
+
 def interpolate_frames(pose: torch.Tensor, trans: torch.Tensor, times: torch.Tensor,
                        new_times: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Sample a motion at ``new_times``: slerp of every joint's rotation, lerp of the translation.

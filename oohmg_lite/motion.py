@@ -126,6 +126,7 @@ class MotionConfig:
     loop_frames: int = 0         # cyclic clips (walk, run, ...) repeated to at least this many frames; 0: as they are
     lambda_pos: float = 0.0      # weight of the body's joint position error (metres, forward kinematics)
     p_mix: float = 0.0           # probability that each arm and the torso of a sample come from another crop
+    reverse: bool = False        # also train on every clip played backwards (data.reverse_clip; notebook 04 row R)
     seed: int = 0
 
     @classmethod

@@ -37,8 +37,9 @@ def motion_sequences(config: MotionConfig, clips=None) -> dict[str, list[torch.T
     """Feature sequences for training and validation: ``{"train": [(T_i, 136)], "val": [...], "names":
     [...], "val_names": [...]}``.
 
-    Every clip and its mirror (``data.mirror_clip``) at each speed of ``config.speeds`` (resampled with
-    ``data.resample``, then read at ``config.fps``). Validation:
+    Every clip and its mirror (``data.mirror_clip``; with ``config.reverse`` each also played backwards,
+    ``data.reverse_clip``) at each speed of ``config.speeds`` (resampled with ``data.resample``, then read
+    at ``config.fps``). Validation:
 
     - ``config.val_clips`` names whole clips to hold out: they and their mirrors are left out of training
       (a mirror is the same motion: keeping it would leak), and validation gets them at speed 1 in
@@ -62,15 +63,16 @@ def motion_sequences(config: MotionConfig, clips=None) -> dict[str, list[torch.T
                 out["val"] += [f[a:a + W] for a in starts]
                 out["val_names"] += [f"{cc.name}[{a}:{a + W}]" for a in starts]
                 continue
-            for s in config.speeds:
-                r = data.resample(cc, config.fps / s)
-                f = to_features(r.pose, r.trans, config.fps)
-                cut = len(f) if held else max(2, int(round(len(f) * (1 - config.val_fraction))))
-                out["train"].append(_looped(f[:cut], config.loop_frames))
-                out["names"].append(f"{cc.name}@{s}")
-                if not held:
-                    out["val"].append(f[cut:])
-                    out["val_names"].append(f"{cc.name}@{s}[{cut}:]")
+            for v in ((cc, data.reverse_clip(cc)) if config.reverse else (cc,)):  # (reverse: notebook 04's row R)
+                for s in config.speeds:
+                    r = data.resample(v, config.fps / s)
+                    f = to_features(r.pose, r.trans, config.fps)
+                    cut = len(f) if held else max(2, int(round(len(f) * (1 - config.val_fraction))))
+                    out["train"].append(_looped(f[:cut], config.loop_frames))
+                    out["names"].append(f"{v.name}@{s}")
+                    if not held:
+                        out["val"].append(f[cut:])
+                        out["val_names"].append(f"{v.name}@{s}[{cut}:]")
     return out
 
 

@@ -48,6 +48,23 @@ def write_amass(path, T=241, fps=60.0):
     return path
 
 
+def test_reverse_adds_every_clip_played_backwards(seqs):
+    """``reverse`` (notebook 04's row R): each trained clip and mirror also backwards, at every speed, after
+    the forward ones; the held-out windows unchanged."""
+    import dataclasses
+    cfg = dataclasses.replace(motion.MotionConfig.lite(), reverse=True)
+    rev = mt.motion_sequences(cfg)
+    assert len(rev["train"]) == 2 * len(seqs["train"]) and rev["val_names"] == seqs["val_names"]
+    assert all(torch.equal(a, b) for a, b in zip(rev["val"], seqs["val"]))
+    k = len(cfg.speeds)
+    assert rev["names"][:k] == seqs["names"][:k] and rev["names"][k] == f"{seqs['names'][0].split('@')[0]}_reversed@{cfg.speeds[0]}"
+    back = data.resample(data.reverse_clip(data.load_clips()[0]), cfg.fps / cfg.speeds[0])
+    assert torch.equal(rev["train"][k], mt._looped(mf.to_features(back.pose, back.trans, cfg.fps), cfg.loop_frames))
+    c = data.load_clips()[0]
+    twice = data.reverse_clip(data.reverse_clip(c))
+    assert torch.equal(twice.pose, c.pose) and torch.equal(data.reverse_clip(c).trans[0], c.trans[-1])
+
+
 def test_amass_clips_train_besides_the_shipped_ones(tmp_path, seqs):
     """``amass_clips``: files found recursively in sorted order, named ``amass:<relative stem>``, each at
     its own rate until ``motion_sequences`` resamples it to the model's 20 fps; every clip adds itself and
