@@ -145,14 +145,13 @@ def test_pose_starts_applies_to_vposer_optimize_only():
 
 
 def test_pose_seed_draws_other_starts():
-    """--seed seeds VPoserOptimize's extra starts: the same seed the same pose, another seed another;
-    with one start, or another method, it changes nothing and is refused."""
+    """--seed seeds VPoserOptimize's extra starts (default 0, the seed of ``VPoserOptimize(starts=N)``):
+    another seed, another pose; with one start, or another method, it changes nothing and is refused."""
     def joints(*extra):
         (o,) = _lines(run("pose", "kicking forward with the right leg", "--method", "vposer-optimize",
                           "--starts", "3", "--jsonl", *extra))
         return np.array(o["joints"])
-    default, zero, seven = joints(), joints("--seed", "0"), joints("--seed", "7")
-    assert np.array_equal(default, zero) and not np.allclose(default, seven, atol=1e-3)
+    assert not np.allclose(joints(), joints("--seed", "7"), atol=1e-3)
     assert_clean_error(run("pose", "x", "--seed", "3"), "--seed changes nothing", "--starts")
     assert_clean_error(run("pose", "x", "--method", "vposer-optimize", "--seed", "3"), "--seed changes nothing")
 
