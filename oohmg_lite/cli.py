@@ -151,13 +151,7 @@ def _clean_texts(texts: list[str], where: list[str]) -> list[str]:
     """Texts as typed, less a byte-order mark, then the teacher's rules (which refuse invalid bytes and
     texts of only invisible characters); an error names the text as ``where`` does ("FILE line 4")."""
     from .texts import check_texts
-    out = []
-    for t, w in zip(texts, where):
-        try:
-            out += check_texts([t.strip().lstrip("\ufeff").strip()])
-        except OohmgError as e:
-            raise OohmgError(str(e).replace("texts[0]", w, 1)) from None
-    return out
+    return check_texts([t.strip().lstrip("\ufeff").strip() for t in texts], labels=where)
 
 
 def _read_texts(a) -> list[str]:

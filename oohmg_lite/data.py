@@ -136,12 +136,18 @@ def interpolate_frames(pose: torch.Tensor, trans: torch.Tensor, times: torch.Ten
     return matrix_to_axis_angle(Rn).to(pose.dtype), tr
 
 
+def resampled_length(clip: Clip, fps: float) -> int:
+    """How many frames :func:`resample` gives: ``round((T - 1) * fps / clip.fps) + 1``, at least 2 from 2."""
+    T = len(clip)
+    return max(int(round((T - 1) * fps / clip.fps)) + 1, 2 if T > 1 else 1)
+
+
 def resample(clip: Clip, fps: float) -> Clip:
     """The clip at another frame rate, first and last frames kept: ``T' = round((T - 1) * fps / clip.fps) + 1``."""
     if not float(fps) > 0:
         raise OohmgError(f"fps must be positive, got {fps}")
     T = len(clip)
-    n = max(int(round((T - 1) * fps / clip.fps)) + 1, 2 if T > 1 else 1)
+    n = resampled_length(clip, fps)
     if T == 1:
         return Clip(clip.name, fps, clip.pose.clone(), clip.trans.clone())
     times = torch.arange(T, dtype=torch.float64) / clip.fps

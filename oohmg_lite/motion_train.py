@@ -14,6 +14,7 @@ how well it does, top to bottom:
 """
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from dataclasses import replace
@@ -63,16 +64,16 @@ def motion_sequences(config: MotionConfig, clips=None) -> dict[str, list[torch.T
                 out["val"] += [f[a:a + W] for a in starts]
                 out["val_names"] += [f"{cc.name}[{a}:{a + W}]" for a in starts]
                 continue
-            for v in ((cc, data.reverse_clip(cc)) if config.reverse else (cc,)):  # (reverse: notebook 04's row R)
-                for s in config.speeds:
-                    r = data.resample(v, config.fps / s)
-                    f = to_features(r.pose, r.trans, config.fps)
-                    cut = len(f) if held else max(2, int(round(len(f) * (1 - config.val_fraction))))
-                    out["train"].append(_looped(f[:cut], config.loop_frames))
-                    out["names"].append(f"{v.name}@{s}")
-                    if not held:
-                        out["val"].append(f[cut:])
-                        out["val_names"].append(f"{v.name}@{s}[{cut}:]")
+            ways = (cc, data.reverse_clip(cc)) if config.reverse else (cc,)  # (reverse: notebook 04's row R)
+            for v, s in itertools.product(ways, config.speeds):
+                r = data.resample(v, config.fps / s)
+                f = to_features(r.pose, r.trans, config.fps)
+                cut = len(f) if held else max(2, int(round(len(f) * (1 - config.val_fraction))))
+                out["train"].append(_looped(f[:cut], config.loop_frames))
+                out["names"].append(f"{v.name}@{s}")
+                if not held:
+                    out["val"].append(f[cut:])
+                    out["val_names"].append(f"{v.name}@{s}[{cut}:]")
     return out
 
 
@@ -82,14 +83,13 @@ def amass_clips(paths, config: MotionConfig) -> tuple[list[data.Clip], dict]:
     at ``config.fps``. A clip shorter than ``config.min_len`` frames at that rate (the shortest crop
     ``make_batch_fn`` draws) is skipped and named under ``skipped``; none left is an ``OohmgError``."""
     paths = [str(p) for p in paths]
-    frames = lambda c: round(c.duration * config.fps) + 1  # noqa: E731  (the length data.resample gives)
     clips, skipped = [], []
     for c in data.load_amass_dir(paths):
-        (clips if frames(c) >= config.min_len else skipped).append(c)
+        (clips if data.resampled_length(c, config.fps) >= config.min_len else skipped).append(c)
     if not clips:
         raise OohmgError(f"no AMASS clip under {', '.join(paths)} lasts {config.min_len} frames at "
                          f"{config.fps:g} fps (the shortest training crop)")
-    n = sum(frames(c) for c in clips)
+    n = sum(data.resampled_length(c, config.fps) for c in clips)
     return clips, {"paths": paths, "clips": len(clips), "frames": n, "seconds": round(n / config.fps, 1),
                    "fps": config.fps, "skipped": [c.name for c in skipped]}
 
