@@ -30,5 +30,6 @@ dependencies:
       - pytest>=7
       - nbval>=0.10
       - pytest-timeout>=2.1
+      - pytest-xdist>=3.5
       - playwright>=1.49
       - pybullet>=3.2
