@@ -69,6 +69,7 @@ class PriorConfig:
     frac_concept: float = 0.25  # the text stage's concept poses (arms up, squat, kick, ...)
     frac_random: float = 0.15   # random poses within the joint limits
     jitter: float = 0.05        # radians of Gaussian noise added to every joint of a mocap pose
+    fold_root: bool = False     # synthetic poses: fold the pelvis tilt into the spine, not drop it (training_poses)
     seed: int = 0
 
     @classmethod
@@ -201,23 +202,32 @@ def prior_loss(model: nn.Module, batch: torch.Tensor, config: PriorConfig) -> tu
 
 
 # ---------------------------------------------------------------------------------------------- training data
-def training_poses(seed: int = 0, n_concept: int = 200) -> dict[str, torch.Tensor]:
+def training_poses(seed: int = 0, n_concept: int = 200, fold_root: bool = False) -> dict[str, torch.Tensor]:
     """The pools a prior batch is drawn from, as ``(N, 21, 3, 3)`` rotation matrices.
 
     ``mocap``: every frame of the shipped clips and their mirrors (``data.mocap_poses``), the kit's stand-in
     for AMASS. ``concept`` / ``random``: the captioner's concept poses and random poses within the joint
     limits, so that the prior also covers poses the text stage asks for (arms up, squat, kick) that 15
-    clips may not hold.
+    clips may not hold. The prior models the 21 body joints of a root-identity pose; a concept pose that tilts
+    its pelvis (a bend forward from the hips) loses that tilt when the root is dropped, leaving the legs
+    swung back under an upright torso, so the prior never sees a forward bend. ``fold_root`` instead folds
+    the tilt into the spine and hips first (``teacher_train.fold_root``, as the teacher's and TPA's poses
+    are). The shipped prior drops the root (``PriorConfig.fold_root`` False); what folding changes is
+    measured by ``scripts/probe_prior_fold.py``.
     """
     import numpy as np
 
     from . import data, pose_sampling
+    from .teacher_train import face_cameras, fold_root as fold_root_fn
 
     rng = np.random.default_rng(seed)
     concept, _ = pose_sampling.concept_poses(n_concept, rng)
     limits = pose_sampling.random_pose_within_limits(rng, 20000)
-    return {name: axis_angle_to_matrix(body_pose(torch.as_tensor(p, dtype=torch.float32).reshape(-1, 24, 3)))
-            for name, p in (("mocap", data.mocap_poses()), ("concept", concept), ("random", limits))}
+    as_poses = lambda p: torch.as_tensor(p, dtype=torch.float32).reshape(-1, 24, 3)  # noqa: E731
+    synthetic = (lambda p: fold_root_fn(face_cameras(as_poses(p)))) if fold_root else as_poses  # noqa: E731
+    return {name: axis_angle_to_matrix(body_pose(p))
+            for name, p in (("mocap", as_poses(data.mocap_poses())), ("concept", synthetic(concept)),
+                            ("random", synthetic(limits)))}
 
 
 def make_batch_fn(pools: dict[str, torch.Tensor], config: PriorConfig):
@@ -252,7 +262,7 @@ def train_prior(config: PriorConfig | None = None, quick: bool = False, out: str
     config = PriorConfig.quick() if quick else (config or PriorConfig.lite())
     torch.manual_seed(config.seed)
     model = PosePrior(config)
-    pools = training_poses(config.seed)
+    pools = training_poses(config.seed, fold_root=config.fold_root)
     hist = train.fit(model, make_batch_fn(pools, config), lambda m, b: prior_loss(m, b, config),
                      steps=config.steps, lr=config.lr, batch_size=config.batch_size,
                      weight_decay=config.weight_decay, ckpt_path=ckpt_path, config=config,

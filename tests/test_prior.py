@@ -104,3 +104,24 @@ def test_quick_training_loss_falls(tmp_path, one_thread):
     assert torch.allclose(loaded.reconstruction_error(x), model.reconstruction_error(x), atol=1e-6)
     from oohmg_lite.train import read_weights
     assert read_weights(tmp_path / "p.pt")["meta"]["train_s"] > 0      # the manifest records how long it took
+
+
+
+def test_fold_root_gives_the_prior_forward_bends():
+    """The prior sees root-identity poses. Dropping the root of a concept pose that tilts its pelvis (the
+    shipped prior's pools) leaves no forward bend among them; ``fold_root`` (the teacher's and TPA's way)
+    keeps them, and leaves the other concepts. scripts/probe_prior_fold.py measures what it changes."""
+    from oohmg_lite.captions import concepts
+    from oohmg_lite.rotations import matrix_to_axis_angle
+    from oohmg_lite.skeleton import full_pose
+
+    def counts(fold):
+        pools = prior.training_poses(0, n_concept=20, fold_root=fold)
+        shown = concepts(forward_kinematics(full_pose(matrix_to_axis_angle(pools["concept"]))))
+        return {c: sum(c in s for s in shown) for c in ("bend forward", "squat", "arms up", "kneel", "lean back")}
+
+    dropped, folded = counts(False), counts(True)
+    assert dropped["bend forward"] == 0
+    assert folded["bend forward"] >= 30          # 20 each of bend forward and touch toes drawn; measured 36
+    for c in ("squat", "arms up", "kneel", "lean back"):
+        assert folded[c] >= 10 and abs(folded[c] - dropped[c]) <= 2, c
