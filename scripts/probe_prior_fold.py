@@ -14,15 +14,20 @@ spine1, which the prior has not learnt to decode. This probe trains the prior wi
    swaps, pipeline score (pyrender), TPA score, TPA-pipeline cosine, and the per-concept hits that moved.
 
     python scripts/probe_prior_fold.py [--dir runs/probe_fold] [--json FILE]
+    python scripts/probe_prior_fold.py seed --seed 1 --prior shipped|folded   # another training seed
 
-About 45 minutes on 2 cores (prior 3 min, two generators side by side 17-23 min, evaluation 2 min); resumes
+About 45 minutes on 2 cores (prior 3 min, two generators side by side 17-23 min, evaluation 2 min), and
+17 minutes a pair of seeds side by side; resumes
 from the files in ``--dir``. Nothing is shipped. Measured 2026-12-17 (``assets/results/probe_prior_fold.json``):
 the folded prior keeps 112 of the bank's 131 forward bends through encode -> decode (the shipped one 53),
 with the same mocap error (0.022 m). The wordless generator trained on it shows the concept for 121 of the
 160 texts against the shipped 127: it now bends forward for 2 of the 6 bend texts (0 before) but loses
 arms-forward and hands-on-head texts (5 -> 2, 4 -> 1). The Text-mode one goes the other way, 114 -> 121 (and
 makes the kit's first toe touch by a generator, 1 of 6). One seed of each, moves of 6-7 texts in opposite
-directions: no gain shown for the wordless generator, the issue's target, so the shipped chain was kept.
+directions. So two more training seeds of the wordless generator on each prior (``seed``): on the shipped
+prior 127 / 116 / 124 at seeds 0 / 1 / 2, on the folded one 121 / 125 / 121, the same mean (122.3) both
+ways. The fold changes nothing on average; the seed moves the count by up to 11 texts, and the shipped
+generator (seed 0) is the best of its three. The shipped chain was kept.
 The generators in ``--dir`` were trained by ``train text2pose --config lite`` (and ``--mode text``) with
 the folded prior in place of the shipped one, the same ``train_text2pose`` call as ``train()`` here.
 """
@@ -46,7 +51,7 @@ from oohmg_lite.eval.retrieval import shown_concepts  # noqa: E402
 from oohmg_lite.prior import PriorConfig, load_prior, train_prior  # noqa: E402
 from oohmg_lite.skeleton import body_pose, full_pose  # noqa: E402
 from oohmg_lite.teacher import load_bank, load_teacher  # noqa: E402
-from oohmg_lite.text2pose import load_text2pose, train_text2pose  # noqa: E402
+from oohmg_lite.text2pose import Text2PoseConfig, load_text2pose, train_text2pose  # noqa: E402
 from oohmg_lite.tpa import load_tpa  # noqa: E402
 
 SUITES = {"dev": "texts/paraphrases.jsonl", "heldout": "texts/paraphrases_heldout.jsonl"}
@@ -130,15 +135,49 @@ def evaluate(where: Path) -> dict:
     return out
 
 
+def seed_file(where: Path, seed: int, prior: str) -> Path:
+    return where / f"seed{seed}" / f"t2p_random_{prior}.pt"
+
+
+def train_seed(where: Path, seed: int, prior: str) -> None:
+    """The wordless generator at another training seed, on the shipped or the folded prior."""
+    out = seed_file(where, seed, prior)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if not out.exists():
+        config = dataclasses.replace(Text2PoseConfig.lite(), seed=seed)
+        train_text2pose(config, prior=load_prior(None if prior == "shipped" else where / "prior.pt"), out=out,
+                        register=False, ckpt_path=out.with_suffix(".ckpt"), progress=False, evaluate=False)
+
+
+def seed_rows(where: Path) -> dict:
+    """Hits of every wordless generator in ``where/seed*/`` (other training seeds), by prior."""
+    teacher, tpa, rows = load_teacher("mini"), load_tpa(), {}
+    for f in sorted(where.glob("seed*/t2p_random_*.pt")):
+        prior = f.stem.rsplit("_", 1)[1]
+        g = load_text2pose(str(f), prior=load_prior(None if prior == "shipped" else where / "prior.pt"))
+        r = suite_row(teacher, tpa, g)
+        rows[f"{f.parent.name}, {prior} prior"] = {k: v for k, v in r.items() if k != "hits_by_concept"}
+        print(f, json.dumps(rows[f"{f.parent.name}, {prior} prior"]), flush=True)
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("what", nargs="?", default="all", choices=("all", "seed"),
+                    help="all: train what is missing and evaluate; seed: train one wordless generator at --seed")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--prior", choices=("shipped", "folded"), default="shipped")
     ap.add_argument("--dir", default="runs/probe_fold", help="where the folded prior and generators go (resumes)")
     ap.add_argument("--json", help="write the measurements here")
     ap.add_argument("--threads", type=int, default=1)
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     train(Path(a.dir))
+    if a.what == "seed":
+        train_seed(Path(a.dir), a.seed, a.prior)
+        return
     out = evaluate(Path(a.dir))
+    out["other_seeds"] = seed_rows(Path(a.dir))
     if a.json:
         from oohmg_lite.assets import atomic_write
         atomic_write(a.json, lambda tmp: Path(tmp).write_text(json.dumps(out, indent=1) + "\n"))
