@@ -210,7 +210,8 @@ def training_poses(seed: int = 0, n_concept: int = 200, fold_root: bool = False)
     limits, so that the prior also covers poses the text stage asks for (arms up, squat, kick) that 15
     clips may not hold. The prior models the 21 body joints of a root-identity pose; a concept pose that tilts
     its pelvis (a bend forward from the hips) loses that tilt when the root is dropped, leaving the legs
-    swung back under an upright torso, so the prior never sees a forward bend. ``fold_root`` instead folds
+    swung back under an upright torso: the pools then hold almost no forward bend (9 of 27,238 poses, all
+    random ones; the bank's bends are spine1 at about 78 degrees). ``fold_root`` instead folds
     the tilt into the spine and hips first (``teacher_train.fold_root``, as the teacher's and TPA's poses
     are). The shipped prior drops the root (``PriorConfig.fold_root`` False); what folding changes is
     measured by ``scripts/probe_prior_fold.py``.
@@ -218,13 +219,15 @@ def training_poses(seed: int = 0, n_concept: int = 200, fold_root: bool = False)
     import numpy as np
 
     from . import data, pose_sampling
-    from .teacher_train import face_cameras, fold_root as fold_root_fn
 
     rng = np.random.default_rng(seed)
     concept, _ = pose_sampling.concept_poses(n_concept, rng)
     limits = pose_sampling.random_pose_within_limits(rng, 20000)
     as_poses = lambda p: torch.as_tensor(p, dtype=torch.float32).reshape(-1, 24, 3)  # noqa: E731
-    synthetic = (lambda p: fold_root_fn(face_cameras(as_poses(p)))) if fold_root else as_poses  # noqa: E731
+    synthetic = as_poses
+    if fold_root:
+        from .teacher_train import face_cameras, fold_root as fold
+        synthetic = lambda p: fold(face_cameras(as_poses(p)))  # noqa: E731
     return {name: axis_angle_to_matrix(body_pose(p))
             for name, p in (("mocap", as_poses(data.mocap_poses())), ("concept", synthetic(concept)),
                             ("random", synthetic(limits)))}

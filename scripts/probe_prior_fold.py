@@ -1,9 +1,10 @@
-"""Why does the wordless generator never bend forward at the waist (issue 9, section 3)? The pose prior.
+"""Why does the wordless generator never bend forward at the waist (issue 9, section 3)? Partly the pose prior.
 
 The prior models the 21 body joints of a root-identity pose. Its synthetic training poses (the concept
 poses and the random poses within the joint limits) enter it with the root dropped, so a concept pose that
 bends forward by tilting its pelvis arrives as an upright torso over legs swung back: the shipped prior's
-pools hold no forward bend at all (``tests/test_prior.py``). The teacher's and TPA's poses instead have the
+pools hold almost no forward bend (none among the concept poses, ``tests/test_prior.py``; 9 of 20,000
+random ones). The teacher's and TPA's poses instead have the
 tilt folded into the spine and hips (``teacher_train.fold_root``), so the bank's forward bends are bends of
 spine1, which the prior has not learnt to decode. This probe trains the prior with the fold
 (``PriorConfig.fold_root``), both generators on it, and compares with the shipped chain:
@@ -13,21 +14,26 @@ spine1, which the prior has not learnt to decode. This probe trains the prior wi
 2. ``suite``: the paraphrase suite (dev 56 / held-out 104 texts) for the four generators: hits, left/right
    swaps, pipeline score (pyrender), TPA score, TPA-pipeline cosine, and the per-concept hits that moved.
 
-    python scripts/probe_prior_fold.py [--dir runs/probe_fold] [--json FILE]
+    python scripts/probe_prior_fold.py [--dir runs/probe_fold] [--json FILE]   # train what is missing, evaluate
     python scripts/probe_prior_fold.py seed --seed 1 --prior shipped|folded   # another training seed
 
-About 45 minutes on 2 cores (prior 3 min, two generators side by side 17-23 min, evaluation 2 min), and
-17 minutes a pair of seeds side by side; resumes
+The shipped results file: the first command (trains the folded prior and both generators), then ``seed`` for
+seeds 1 and 2 with each prior, then the first command again with ``--json`` (it evaluates every seed found).
+
+About 45 minutes on 2 cores (prior 3 min, then the two generators one after the other, about 20
+minutes each: 17 and 23 measured side by side; evaluation under a minute), and 18 minutes for each pair of ``seed`` runs side by side; resumes
 from the files in ``--dir``. Nothing is shipped. Measured 2026-12-17 (``assets/results/probe_prior_fold.json``):
 the folded prior keeps 112 of the bank's 131 forward bends through encode -> decode (the shipped one 53),
 with the same mocap error (0.022 m). The wordless generator trained on it shows the concept for 121 of the
 160 texts against the shipped 127: it now bends forward for 2 of the 6 bend texts (0 before) but loses
-arms-forward and hands-on-head texts (5 -> 2, 4 -> 1). The Text-mode one goes the other way, 114 -> 121 (and
-makes the kit's first toe touch by a generator, 1 of 6). One seed of each, moves of 6-7 texts in opposite
+arms-forward and hands-on-head texts (5 -> 2, 4 -> 1). The Text-mode one goes the other way, 114 -> 121 (one of
+its 6 toe-touch texts touches the toes, which no shipped generator's pose does). One seed of each, moves of 6-7 texts in opposite
 directions. So two more training seeds of the wordless generator on each prior (``seed``): on the shipped
 prior 127 / 116 / 124 at seeds 0 / 1 / 2, on the folded one 121 / 125 / 121, the same mean (122.3) both
-ways. The fold changes nothing on average; the seed moves the count by up to 11 texts, and the shipped
-generator (seed 0) is the best of its three. The shipped chain was kept.
+ways. The fold shows no gain (three seeds cannot show one of a few texts); the seed alone moved the count
+by 11 texts across three seeds, and the shipped generator (seed 0, the one the dev-file choices were made
+with) is the best of its three. The shipped chain was kept. The Text-mode generator bends for 5 of the 6
+bend texts through the shipped prior, so the prior is not the whole cause.
 The generators in ``--dir`` were trained by ``train text2pose --config lite`` (and ``--mode text``) with
 the folded prior in place of the shipped one, the same ``train_text2pose`` call as ``train()`` here.
 """
@@ -172,10 +178,12 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
-    train(Path(a.dir))
-    if a.what == "seed":
+    if a.what == "seed":                  # only what this seed needs: the folded prior, if asked for
+        if a.prior == "folded" and not (Path(a.dir) / "prior.pt").exists():
+            raise SystemExit(f"error: no folded prior in {a.dir}: run the script without 'seed' first")
         train_seed(Path(a.dir), a.seed, a.prior)
         return
+    train(Path(a.dir))
     out = evaluate(Path(a.dir))
     out["other_seeds"] = seed_rows(Path(a.dir))
     if a.json:

@@ -106,7 +106,6 @@ def test_quick_training_loss_falls(tmp_path, one_thread):
     assert read_weights(tmp_path / "p.pt")["meta"]["train_s"] > 0      # the manifest records how long it took
 
 
-
 def test_fold_root_gives_the_prior_forward_bends():
     """The prior sees root-identity poses. Dropping the root of a concept pose that tilts its pelvis (the
     shipped prior's pools) leaves no forward bend among them; ``fold_root`` (the teacher's and TPA's way)
