@@ -16,6 +16,7 @@ spine1, which the prior has not learnt to decode. This probe trains the prior wi
 
     python scripts/probe_prior_fold.py [--dir runs/probe_fold] [--json FILE]   # train what is missing, evaluate
     python scripts/probe_prior_fold.py seed --seed 1 --prior shipped|folded   # another training seed
+    python scripts/probe_prior_fold.py ensemble   # the shipped prior's seeds pooled: TPA picks among 8 x members
 
 The shipped results file: the first command (trains the folded prior and both generators), then ``seed`` for
 seeds 1 and 2 with each prior, then the first command again with ``--json`` (it evaluates every seed found).
@@ -34,6 +35,11 @@ ways. The fold shows no gain (three seeds cannot show one of a few texts); the s
 by 11 texts across three seeds, and the shipped generator (seed 0, the one the dev-file choices were made
 with) is the best of its three. The shipped chain was kept. The Text-mode generator bends for 5 of the 6
 bend texts through the shipped prior, so the prior is not the whole cause.
+Pooling the shipped prior's three seeds (``ensemble``: each text's 8 proposals from every member, TPA's
+objective picks among them all) does not add up either: 122 (seeds 0+1), 126 (0+2), 118 (1+2) and 121 (all
+three), below the best member alone, with a mean pipeline score a little higher (0.706 for all three,
+against the shipped 0.699 and Matching's 0.705): TPA picks higher-scoring poses that the judge does not
+count more often.
 The generators in ``--dir`` were trained by ``train text2pose --config lite`` (and ``--mode text``) with
 the folded prior in place of the shipped one, the same ``train_text2pose`` call as ``train()`` here.
 """
@@ -167,10 +173,48 @@ def seed_rows(where: Path) -> dict:
     return rows
 
 
+@torch.no_grad()
+def ensemble_rows(where: Path) -> dict:
+    """The wordless generators of the shipped prior at seeds 0 (shipped), 1 and 2 pooled: each text's 8
+    proposals from every member, TPA's objective picks among all of them (``proposal_objective``)."""
+    from itertools import combinations
+    from oohmg_lite.skeleton import full_pose
+    from oohmg_lite.text2pose import proposal_objective
+    teacher = load_teacher("mini")
+    gens = {0: load_text2pose()} | {s: load_text2pose(str(seed_file(where, s, "shipped"))) for s in (1, 2)
+                                    if seed_file(where, s, "shipped").exists()}
+    rows = {}
+    for k in range(1, len(gens) + 1):
+        for members in combinations(sorted(gens), k):
+            rec = {}
+            for name, path in SUITES.items():
+                texts, concepts = load_suite((path,))
+                zs, objs = [], []
+                for m in members:
+                    g = gens[m].eval()
+                    f = g.features(texts)
+                    z = g(f)
+                    zs.append(z)
+                    objs.append(proposal_objective(z, f, g.prior, g.tpa, g.config.lambda_l2)[0])
+                z, obj = torch.cat(zs, 1), torch.cat(objs, 1)
+                prior = gens[members[0]].prior
+                poses = full_pose(prior.decode_axis_angle(z[torch.arange(len(z)), obj.argmax(1)]).float())
+                tf = F.normalize(teacher.encode_text(texts).float(), dim=-1)
+                pipe = F.normalize(teacher.original_pipeline(poses).float(), dim=-1)
+                j = judge(poses, concepts)
+                rec[name] = {"hits": j["hits"], "n": j["n"], "swaps": j["lr_swaps"],
+                             "pipeline_score": round(float((pipe * tf).sum(-1).mean()), 4)}
+            rec["hits"] = sum(rec[s]["hits"] for s in SUITES)
+            rows["seeds " + "+".join(map(str, members))] = rec
+            print("ensemble", members, json.dumps(rec), flush=True)
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("what", nargs="?", default="all", choices=("all", "seed"),
-                    help="all: train what is missing and evaluate; seed: train one wordless generator at --seed")
+    ap.add_argument("what", nargs="?", default="all", choices=("all", "seed", "ensemble"),
+                    help="all: train what is missing and evaluate; seed: train one wordless generator at --seed; "
+                         "ensemble: pool the shipped prior's seeds' proposals")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--prior", choices=("shipped", "folded"), default="shipped")
     ap.add_argument("--dir", default="runs/probe_fold", help="where the folded prior and generators go (resumes)")
@@ -183,9 +227,13 @@ def main() -> None:
             raise SystemExit(f"error: no folded prior in {a.dir}: run the script without 'seed' first")
         train_seed(Path(a.dir), a.seed, a.prior)
         return
+    if a.what == "ensemble":
+        ensemble_rows(Path(a.dir))
+        return
     train(Path(a.dir))
     out = evaluate(Path(a.dir))
     out["other_seeds"] = seed_rows(Path(a.dir))
+    out["seed_ensembles"] = ensemble_rows(Path(a.dir))
     if a.json:
         from oohmg_lite.assets import atomic_write
         atomic_write(a.json, lambda tmp: Path(tmp).write_text(json.dumps(out, indent=1) + "\n"))

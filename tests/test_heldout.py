@@ -24,6 +24,33 @@ def test_wilson_known_values():
             H.wilson(k, n)
 
 
+def test_mcnemar_known_values():
+    # two-sided exact binomial test at 1/2 on the discordant texts
+    assert H.mcnemar_p(17, 7) == pytest.approx(0.0639, abs=1e-4)
+    assert H.mcnemar_p(7, 17) == H.mcnemar_p(17, 7)
+    assert H.mcnemar_p(10, 0) == pytest.approx(2 / 2 ** 10)
+    assert H.mcnemar_p(0, 0) == 1.0 and H.mcnemar_p(4, 4) == 1.0
+
+
+def test_paired_against_a_reference():
+    g = torch.Generator().manual_seed(0)
+    ref = torch.rand(160, generator=g) < 0.8
+    score = torch.rand(160, generator=g)
+    same = H.paired(ref, ref, score, score)
+    assert same["hits_diff"] == 0 and same["points_ci95"] == [0.0, 0.0] and same["mcnemar_p"] == 1.0
+    assert same["pipeline_score_diff"] == 0.0 and same["pipeline_score_diff_ci95"] == [0.0, 0.0]
+    worse = ref.clone()
+    worse[ref.nonzero()[:20, 0]] = False                      # 20 of the reference's hits lost
+    d = H.paired(ref, worse, score, score - 0.01)
+    assert d["hits_diff"] == -20 and d["points"] == -12.5 and (d["reference_only"], d["method_only"]) == (20, 0)
+    lo, hi = d["points_ci95"]
+    assert -20 < lo < -12.5 < hi < -7 and d["mcnemar_p"] < 1e-5   # a paired loss: the interval excludes 0
+    assert d["pipeline_score_diff"] == pytest.approx(-0.01) and d["pipeline_score_diff_ci95"] == pytest.approx([-0.01, -0.01])
+    assert H.paired(ref, worse, score, score) == H.paired(ref, worse, score, score)   # seeded
+    with pytest.raises(OohmgError, match="one length"):
+        H.paired(ref, worse[:5], score, score)
+
+
 def test_mirror_concept():
     assert H.mirror_concept("left arm up") == "right arm up"
     assert H.mirror_concept("stand on right leg") == "stand on left leg"
@@ -92,7 +119,8 @@ def test_readme_table_is_the_shipped_results_file():
     from pathlib import Path
     rep = json.loads(asset_path("results/paraphrases_lite.json").read_text())
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    for line in H.readme_table(rep):
+    for line in H.readme_table(rep) + H.paired_table(rep):
         assert line in readme, f"README lacks: {line}"
+    assert set(rep["vs_matching"]) == {r["method"] for r in rep["rows"]} - {"matching"}
     assert len(rep["rows"]) == 6 and rep["rows"][-1]["method"] == "random prior pose"
     assert [r["method"] for r in rep["rows"]][3:5] == ["vposer-optimize", f"vposer-optimize, {H.STARTS} starts"]

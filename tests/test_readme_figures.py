@@ -80,3 +80,20 @@ def test_readme_motion_figures_are_the_shipped_results():
     assert (f"{root['hold']['foot_skating_m_s']:.2f} m/s (holds) and {root['locomotion']['foot_skating_m_s']:.2f} m/s"
             in text)
     assert " / ".join(f"{r['model_over_interpolation']:.2f}" for r in comp) + " at key gaps of 5 / 10 / 20 / 30" in text
+
+
+def _percent_range(rows, key, better=False):
+    pct = [round(100 * ((1 - r[key]) if better else (r[key] - 1))) for r in rows]
+    return f"{min(pct)}-{max(pct)} %"
+
+
+def test_readme_motion_matching_figures_are_the_probe_results():
+    # The completion paragraph quotes scripts/probe_motion_matching.py's shipped results (k = 5).
+    text = " ".join((ROOT / "README.md").read_text().split(SECTION, 1)[1].split("\n## ", 1)[0].split())
+    probe = json.loads(asset_path("results/probe_motion_matching.json").read_text())
+    worse_heldout = _percent_range(probe["heldout"], "k5_over_interpolation")
+    worse_loo = _percent_range(probe["leave_one_out"], "k5_over_interpolation")
+    better_same = _percent_range(probe["same_clip_other_speeds"], "k5_over_interpolation", better=True)
+    assert f"gaps {worse_heldout} worse than the line" in text
+    assert f"training clip's {worse_loo} worse from the other 11" in text
+    assert f"training speeds is {better_same} better" in text

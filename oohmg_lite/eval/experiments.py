@@ -672,7 +672,9 @@ def run_experiment(name: str, config="lite", out: str | Path | None = None, prog
 
     def paraphrases():  # the held-out suite (heldout.py): the shipped models on a user's words
         from .heldout import paraphrase_report
-        return paraphrase_report()["rows"]
+        rep = paraphrase_report()
+        extra["paraphrases"] = {"vs_matching": rep["vs_matching"]}
+        return rep["rows"]
     fns["paraphrases"] = paraphrases
 
     def root_motion():  # issue 10 section 2: held poses stay, locomotion walks (15-s motions)

@@ -8,6 +8,9 @@ trained it; beside each count stand its 95 % Wilson interval and chance (a rando
 Also reported: the teacher's score of the output through the original (pyrender) pipeline, how far TPA's
 feature of the output agrees with that pipeline (where TPA is fooled, the generator's poses score high by
 TPA and low by the pipeline), and left/right swaps (the mirror concept shown instead of the asked one).
+Every method is also compared with Matching *text by text* (``paired``: the same texts, so the difference
+has a narrower interval than the two counts' own): the difference in hits with its paired bootstrap 95 %
+interval and McNemar's exact p, and the same for the pipeline score.
 
 ``python -m oohmg_lite experiment paraphrases --json FILE`` runs it.
 """
@@ -35,8 +38,46 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
+def mcnemar_p(only_a: int, only_b: int) -> float:
+    """McNemar's exact two-sided p: how likely a split of the discordant texts at least this uneven is when
+    neither method is better (a binomial test at 1/2 on the ``only_a + only_b`` texts one method alone hits)."""
+    n, k = only_a + only_b, min(only_a, only_b)
+    if n == 0:
+        return 1.0
+    return min(1.0, 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n)
+
+
+def paired(hits_ref, hits, score_ref, score, n_boot: int = 10000, seed: int = 0) -> dict:
+    """A method against a reference on the same texts: per-text hits (bool) and scores of each, ``(N,)``.
+
+    Returns the difference in hits (method minus reference, as a count and in points of accuracy) with its
+    paired bootstrap 95 % interval (``n_boot`` resamples of the texts, seeded: the same numbers every run),
+    the discordant texts and McNemar's exact p, and the difference in mean score with its interval."""
+    a, b = torch.as_tensor(hits_ref, dtype=torch.bool), torch.as_tensor(hits, dtype=torch.bool)
+    sa, sb = torch.as_tensor(score_ref, dtype=torch.float64), torch.as_tensor(score, dtype=torch.float64)
+    n = len(a)
+    if n == 0 or not (len(b) == len(sa) == len(sb) == n):
+        raise OohmgError(f"paired needs four non-empty sequences of one length, got {len(a)}, {len(b)}, "
+                         f"{len(sa)}, {len(sb)}")
+    idx = torch.randint(n, (n_boot, n), generator=torch.Generator().manual_seed(seed))
+    dh = (b.double() - a.double())[idx].mean(1) * 100
+    ds = (sb - sa)[idx].mean(1)
+    q = torch.tensor([0.025, 0.975], dtype=torch.float64)
+    only_a, only_b = int((a & ~b).sum()), int((b & ~a).sum())
+    return {"hits_diff": only_b - only_a, "points": round(100 * (only_b - only_a) / n, 2),
+            "points_ci95": [round(float(x), 2) for x in dh.quantile(q)],
+            "reference_only": only_a, "method_only": only_b, "mcnemar_p": round(mcnemar_p(only_a, only_b), 4),
+            "pipeline_score_diff": round(float((sb - sa).mean()), 4),
+            "pipeline_score_diff_ci95": [round(float(x), 4) for x in ds.quantile(q)]}
+
+
 def judge(poses: torch.Tensor, expected: list[str]) -> dict:
     """Geometric verdicts on ``(N, 24, 3)`` poses: hits, left/right swaps, per-concept hits."""
+    return _judge(poses, expected)[0]
+
+
+def _judge(poses: torch.Tensor, expected: list[str]) -> tuple[dict, list[bool]]:
+    """``judge``'s verdicts and the per-text hits."""
     from .retrieval import per_concept, shown_concepts
     shown = shown_concepts(poses)
     hit = [c in s for c, s in zip(expected, shown)]
@@ -44,8 +85,9 @@ def judge(poses: torch.Tensor, expected: list[str]) -> dict:
     per = per_concept([{"concept": c, "hit": h} for c, h in zip(expected, hit)])
     k, n = sum(hit), len(hit)
     lo, hi = wilson(k, n)
-    return {"hits": k, "n": n, "accuracy": round(k / n, 4), "ci95": [round(lo, 3), round(hi, 3)],
-            "lr_swaps": int(sum(swap)), "concepts_never_hit": sorted(c for c, d in per.items() if d["hits"] == 0)}
+    return ({"hits": k, "n": n, "accuracy": round(k / n, 4), "ci95": [round(lo, 3), round(hi, 3)],
+             "lr_swaps": int(sum(swap)), "concepts_never_hit": sorted(c for c, d in per.items() if d["hits"] == 0)},
+            hit)
 
 
 def load_suite(files=FILES) -> tuple[list[str], list[str]]:
@@ -59,7 +101,8 @@ def paraphrase_report(methods=METHODS, files=FILES, seed: int = 0, progress=None
     """Every method of ``methods`` (names of ``methods.POSE_METHODS``) on the suite, plus chance.
 
     Returns ``{"n": N, "files": [...], "rows": [{"method", "hits", "n", "accuracy", "ci95", "lr_swaps",
-    "concepts_never_hit", "pipeline_score", "tpa_pipeline_cos"}, ...]}``; chance is the row
+    "concepts_never_hit", "pipeline_score", "tpa_pipeline_cos"}, ...], "vs_matching": {method: paired(...)}}``
+    (``vs_matching`` when ``"matching"`` is among ``methods``: every other row against it); chance is the row
     ``"random prior pose"`` (a pose decoded from z ~ N(0, I) per text, ``seed``). With
     ``"vposer-optimize"`` among ``methods`` also ``"vposer-optimize, 8 starts"`` (``STARTS``): where the
     single-start optimiser and the generators stop at the optimum nearest the mean pose, this one shows
@@ -76,14 +119,17 @@ def paraphrase_report(methods=METHODS, files=FILES, seed: int = 0, progress=None
     teacher, tpa, prior = load_teacher("mini"), load_tpa(), load_prior()
     with torch.no_grad():
         text_feats = F.normalize(teacher.encode_text(texts).float(), dim=-1)
-    rows = []
+    rows, per_text = [], {}
 
     @torch.no_grad()
     def row(name, poses):
         pipe = F.normalize(teacher.original_pipeline(poses).float(), dim=-1)
         by_tpa = F.normalize(tpa.encode_pose(poses).float(), dim=-1)
-        r = {"method": name, **judge(poses, expected),
-             "pipeline_score": round(float((pipe * text_feats).sum(-1).mean()), 4),
+        verdict, hits = _judge(poses, expected)
+        scores = (pipe * text_feats).sum(-1)
+        per_text[name] = (hits, scores)
+        r = {"method": name, **verdict,
+             "pipeline_score": round(float(scores.mean()), 4),
              "tpa_score": round(float((by_tpa * text_feats).sum(-1).mean()), 4),
              "tpa_pipeline_cos": round(float((by_tpa * pipe).sum(-1).mean()), 4)}
         rows.append(r)
@@ -98,7 +144,24 @@ def paraphrase_report(methods=METHODS, files=FILES, seed: int = 0, progress=None
     z = torch.randn(len(texts), prior.config.latent_dim, generator=torch.Generator().manual_seed(seed))
     with torch.no_grad():
         row("random prior pose", full_pose(prior.decode_axis_angle(z).float()))
-    return {"n": len(texts), "files": list(files), "rows": rows}
+    out = {"n": len(texts), "files": list(files), "rows": rows}
+    if "matching" in per_text:
+        ref = per_text["matching"]
+        out["vs_matching"] = {m: paired(ref[0], h, ref[1], s, seed=seed) for m, (h, s) in per_text.items()
+                              if m != "matching"}
+    return out
+
+
+def paired_table(report: dict) -> list[str]:
+    """The README's table of ``report["vs_matching"]``: each method against Matching, text by text."""
+    lines = ["| method | hits minus Matching's | 95 % interval (points) | only Matching / only this hits "
+             "| McNemar p | pipeline score minus Matching's | 95 % interval |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for m, d in report["vs_matching"].items():
+        (lo, hi), (slo, shi) = d["points_ci95"], d["pipeline_score_diff_ci95"]
+        lines.append(f"| {m} | {d['hits_diff']:+d} ({d['points']:+.1f} points) | {lo:+.1f} to {hi:+.1f} "
+                     f"| {d['reference_only']} / {d['method_only']} | {d['mcnemar_p']:.3f} "
+                     f"| {d['pipeline_score_diff']:+.3f} | {slo:+.3f} to {shi:+.3f} |")
+    return lines
 
 
 def readme_table(report: dict) -> list[str]:
