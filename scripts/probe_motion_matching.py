@@ -18,8 +18,9 @@ frames, ``motion.body_error``, metres):
 - ``leave_one_out``: each training clip and its mirror, matched against the other 11 (the clip itself and its
   mirror left out): do the 12 clips predict one another?
 - ``same_clip_other_speeds``: each training clip and its mirror matched against that clip alone (and its
-  mirror) played at the four other training speeds: the same motion at another tempo, never the frames
-  themselves. The check that matching works where the database holds the motion.
+  mirror) played at the four other training speeds: the same recording resampled to another tempo (its frames
+  interpolated from the same source frames, so near-copies, never the query's own frames at its own speed).
+  The check that the matcher finds a motion that is there.
 
     python scripts/probe_motion_matching.py [--json assets/results/probe_motion_matching.json]
 
@@ -27,9 +28,11 @@ About a minute at 1 thread. Measured 2026-12-17 (``assets/results/probe_motion_m
 database holds the motion at another tempo, matching is 59-73 % better than the line at gaps 5-30 (k = 5).
 On the held-out clips the best-matching stretch of the 12 training clips (k = 1) is 17-65 % worse than the
 line, the mean of the 5 best 11-35 % worse, of the 20 best 8-22 % worse; the training clips left out one at a
-time are 5-16 % worse (k = 20). The 12 clips do not predict one another's in-betweens, let alone the held-out
-clips': the model's lead on its own clips is memory, and a motion prior 15 % better than the line needs
-motion that these clips do not hold.
+time are 5-16 % worse (k = 20). Matching from the 12 clips finds nothing that fills another clip's gaps better
+than the line, let alone the held-out clips'. The matcher is simple (end poses only, no velocities; its best
+stretches may be near-duplicates of one another), so this bounds what *retrieval* finds, not what a model can
+learn; it is consistent with the model's lead on its own clips being memorisation, and with a motion prior 15 %
+better than the line needing motion that these clips do not hold.
 """
 from __future__ import annotations
 

@@ -16,7 +16,7 @@ spine1, which the prior has not learnt to decode. This probe trains the prior wi
 
     python scripts/probe_prior_fold.py [--dir runs/probe_fold] [--json FILE]   # train what is missing, evaluate
     python scripts/probe_prior_fold.py seed --seed 1 --prior shipped|folded   # another training seed
-    python scripts/probe_prior_fold.py ensemble   # the shipped prior's seeds pooled: TPA picks among 8 x members
+    python scripts/probe_prior_fold.py ensemble [--json FILE]   # the shipped prior's seeds pooled (TPA picks)
 
 The shipped results file: the first command (trains the folded prior and both generators), then ``seed`` for
 seeds 1 and 2 with each prior, then the first command again with ``--json`` (it evaluates every seed found).
@@ -227,8 +227,13 @@ def main() -> None:
             raise SystemExit(f"error: no folded prior in {a.dir}: run the script without 'seed' first")
         train_seed(Path(a.dir), a.seed, a.prior)
         return
-    if a.what == "ensemble":
-        ensemble_rows(Path(a.dir))
+    if a.what == "ensemble":             # with --json: only the file's seed_ensembles block is (re)written
+        rows = ensemble_rows(Path(a.dir))
+        if a.json:
+            from oohmg_lite.assets import atomic_write
+            out = json.loads(Path(a.json).read_text()) if Path(a.json).exists() else {}
+            out["seed_ensembles"] = rows
+            atomic_write(a.json, lambda tmp: Path(tmp).write_text(json.dumps(out, indent=1) + "\n"))
         return
     train(Path(a.dir))
     out = evaluate(Path(a.dir))

@@ -96,4 +96,4 @@ def test_readme_motion_matching_figures_are_the_probe_results():
     better_same = _percent_range(probe["same_clip_other_speeds"], "k5_over_interpolation", better=True)
     assert f"gaps {worse_heldout} worse than the line" in text
     assert f"training clip's {worse_loo} worse from the other 11" in text
-    assert f"training speeds is {better_same} better" in text
+    assert f"training speeds (a near-copy) is {better_same} better" in text

@@ -66,7 +66,7 @@ def paired(hits_ref, hits, score_ref, score, n_boot: int = 10000, seed: int = 0)
     only_a, only_b = int((a & ~b).sum()), int((b & ~a).sum())
     return {"hits_diff": only_b - only_a, "points": round(100 * (only_b - only_a) / n, 2),
             "points_ci95": [round(float(x), 2) for x in dh.quantile(q)],
-            "reference_only": only_a, "method_only": only_b, "mcnemar_p": round(mcnemar_p(only_a, only_b), 4),
+            "reference_only": only_a, "method_only": only_b, "mcnemar_p": float(f"{mcnemar_p(only_a, only_b):.3g}"),
             "pipeline_score_diff": round(float((sb - sa).mean()), 4),
             "pipeline_score_diff_ci95": [round(float(x), 4) for x in ds.quantile(q)]}
 
@@ -152,6 +152,10 @@ def paraphrase_report(methods=METHODS, files=FILES, seed: int = 0, progress=None
     return out
 
 
+def _p(p: float) -> str:
+    return "< 0.001" if p < 0.001 else f"{p:.3f}"
+
+
 def paired_table(report: dict) -> list[str]:
     """The README's table of ``report["vs_matching"]``: each method against Matching, text by text."""
     lines = ["| method | hits minus Matching's | 95 % interval (points) | only Matching / only this hits "
@@ -159,7 +163,7 @@ def paired_table(report: dict) -> list[str]:
     for m, d in report["vs_matching"].items():
         (lo, hi), (slo, shi) = d["points_ci95"], d["pipeline_score_diff_ci95"]
         lines.append(f"| {m} | {d['hits_diff']:+d} ({d['points']:+.1f} points) | {lo:+.1f} to {hi:+.1f} "
-                     f"| {d['reference_only']} / {d['method_only']} | {d['mcnemar_p']:.3f} "
+                     f"| {d['reference_only']} / {d['method_only']} | {_p(d['mcnemar_p'])} "
                      f"| {d['pipeline_score_diff']:+.3f} | {slo:+.3f} to {shi:+.3f} |")
     return lines
 
