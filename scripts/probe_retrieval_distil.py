@@ -1,0 +1,155 @@
+"""Wordless distillation of Matching into the generator (issue 9, section 3): does it close the gap?
+
+Matching answers a text with the bank pose whose original-pipeline feature is nearest. That rule is defined
+for *any* direction of the feature sphere, noise included: it cuts the sphere into one cone per bank pose.
+So the generator can be taught it without a word of text: for each noise feature of the wordless batch,
+the bank pose Matching would return for it (by the bank's pipeline features) is a target, and the latent the
+prior's encoder gives that pose pulls one of the generator's proposals (``--head min``: the nearest of the
+8; ``--head winner``: the one TPA's objective chose). The loss is the shipped one (L_TPA on the winners,
+the latent penalty, relaxed winner-takes-all) plus ``beta`` times that pull (mean squared latent
+distance). A real text then lies in the cone of its own Matching pose, among noise that taught that pose.
+
+    python scripts/probe_retrieval_distil.py train --beta 1 --head min --seed 0   # ~20 min on one core
+    python scripts/probe_retrieval_distil.py eval [--json FILE]                   # every run in --dir
+
+Weights go to ``runs/probe_retrieval/`` (resumable checkpoints); nothing is shipped.
+
+Measured 2026-12-17 (``assets/results/probe_retrieval_distil.json``; lite preset, one thread, beside other
+work: ``--head min`` about 24 minutes, ``--head winner`` about 32, for it runs TPA's objective twice a step):
+at seed 0, ``winner`` shows the concept for 132 of the 160 paraphrases (the shipped generator 127, Matching
+137), bending forward for all 6 bend texts where the shipped one bends for none; ``min`` 129. Against
+Matching, text by text, ``winner`` is 5 texts behind (95 % interval -8.1 to +1.9 points; McNemar p = 0.36)
+with a pipeline score of 0.702 (Matching 0.705).
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from oohmg_lite import train  # noqa: E402
+from oohmg_lite.eval.heldout import judge, load_suite  # noqa: E402
+from oohmg_lite.prior import load_prior  # noqa: E402
+from oohmg_lite.skeleton import body_pose  # noqa: E402
+from oohmg_lite.teacher import load_bank, load_teacher  # noqa: E402
+from oohmg_lite.text2pose import Text2PoseConfig, TextToPose, load_text2pose, noise_features, t2p_loss  # noqa: E402
+from oohmg_lite.tpa import load_tpa  # noqa: E402
+
+SUITES = {"dev": "texts/paraphrases.jsonl", "heldout": "texts/paraphrases_heldout.jsonl"}
+
+
+def run_name(beta: float, head: str, seed: int) -> str:
+    return f"beta{beta:g}_{head}_seed{seed}"
+
+
+def train_run(where: Path, beta: float, head: str, seed: int, steps: int | None = None) -> Path:
+    out = where / f"{run_name(beta, head, seed)}.pt"
+    if out.exists():
+        return out
+    where.mkdir(parents=True, exist_ok=True)
+    config = dataclasses.replace(Text2PoseConfig.lite(), seed=seed)
+    if steps:  # a smoke run
+        config = dataclasses.replace(config, epochs=1, iters_per_epoch=steps)
+    tpa, prior, bank = load_tpa(), load_prior(), load_bank()
+    tpa.eval().requires_grad_(False)
+    prior.eval().requires_grad_(False)
+    bank_feats = F.normalize(bank.features.float(), dim=-1)
+    with torch.no_grad():
+        targets = prior.encode(body_pose(bank.poses)).mean          # (N_bank, latent): the prior's own code
+    dim = tpa.dim
+
+    def batch_fn(step, bs, g):
+        return noise_features(bs, dim, g)
+
+    def loss_fn(net, feats):
+        loss, logs = t2p_loss(net, feats, prior, tpa, config)
+        z = net(feats)                 # (B, K, L): a second forward pass (its own dropout), cheap beside TPA's
+        zt = targets[(feats @ bank_feats.T).argmax(1)]              # Matching's answer for each noise feature
+        d = ((z - zt[:, None]) ** 2).mean(-1)                        # (B, K)
+        if head == "min":
+            pull = d.min(1).values.mean()
+        else:
+            from oohmg_lite.text2pose import proposal_objective
+            with torch.no_grad():
+                win = proposal_objective(z, feats, prior, tpa, config.lambda_l2)[0].argmax(1)
+            pull = d[torch.arange(len(d)), win].mean()
+        return loss + beta * pull, {**logs, "pull": pull.detach()}
+
+    with train.torch_threads(config.threads):
+        torch.manual_seed(config.seed)
+        model = TextToPose(dim, config, prior=prior, tpa=tpa)
+        train.fit(model, batch_fn, loss_fn, steps=config.steps, lr=config.lr, batch_size=config.batch_size,
+                  weight_decay=config.weight_decay, grad_clip=1.0, ckpt_path=out.with_suffix(".ckpt"),
+                  config=config, progress=False, seed=config.seed, desc=run_name(beta, head, seed),
+                  log_every=train.log_interval(config.steps))
+    model.eval()
+    train.save_weights(model, out, {**dataclasses.asdict(config), "dim": dim}, beta=beta, head=head)
+    return out
+
+
+@torch.no_grad()
+def evaluate(where: Path) -> dict:
+    """Hits, swaps and pyrender pipeline score on the dev / held-out files for the shipped generator and every
+    run in ``where``, each also against Matching text by text (``heldout.paired`` on all 160 texts)."""
+    from oohmg_lite.eval.baselines import Matching
+    from oohmg_lite.eval.heldout import paired
+    from oohmg_lite.eval.retrieval import shown_concepts
+    teacher, rows = load_teacher("mini"), {}
+    gens = {"matching": Matching(teacher), "shipped (beta 0, seed 0)": load_text2pose()}
+    gens |= {f.stem: load_text2pose(str(f)) for f in sorted(where.glob("beta*.pt"))}
+    ref = None
+    for name, g in gens.items():
+        rec, hits, scores = {}, [], []
+        for suite, path in SUITES.items():
+            texts, concepts = load_suite((path,))
+            poses = g.generate(texts)
+            tf = F.normalize(teacher.encode_text(texts).float(), dim=-1)
+            pipe = F.normalize(teacher.original_pipeline(poses).float(), dim=-1)
+            j = judge(poses, concepts)
+            hits += [c in s for c, s in zip(concepts, shown_concepts(poses))]
+            scores.append((pipe * tf).sum(-1))
+            rec[suite] = {"hits": j["hits"], "n": j["n"], "swaps": j["lr_swaps"],
+                          "pipeline_score": round(float(scores[-1].mean()), 4),
+                          "concepts_never_hit": j["concepts_never_hit"]}
+        scores = torch.cat(scores)
+        rec["hits"] = sum(hits)
+        rec["pipeline_score"] = round(float(scores.mean()), 4)
+        if ref is None:
+            ref = (hits, scores)
+        else:
+            rec["vs_matching"] = paired(ref[0], hits, ref[1], scores)
+        rows[name] = rec
+        print(name, json.dumps({k: v for k, v in rec.items() if k not in ("dev", "heldout")}), flush=True)
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("what", choices=("train", "eval"))
+    ap.add_argument("--beta", type=float, default=1.0)
+    ap.add_argument("--head", choices=("min", "winner"), default="min")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--dir", default="runs/probe_retrieval")
+    ap.add_argument("--json", help="eval: write the measurements here")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--steps", type=int, help="train: a short smoke run of this many steps")
+    a = ap.parse_args()
+    if a.what == "train":
+        print(train_run(Path(a.dir), a.beta, a.head, a.seed, a.steps))
+        return
+    torch.set_num_threads(a.threads)
+    out = evaluate(Path(a.dir))
+    if a.json:
+        from oohmg_lite.assets import atomic_write
+        atomic_write(a.json, lambda tmp: Path(tmp).write_text(json.dumps(out, indent=1) + "\n"))
+
+
+if __name__ == "__main__":
+    main()
