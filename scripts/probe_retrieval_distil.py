@@ -19,7 +19,8 @@ work: ``--head min`` about 24 minutes, ``--head winner`` about 32, for it runs T
 at seed 0, ``winner`` shows the concept for 132 of the 160 paraphrases (the shipped generator 127, Matching
 137), bending forward for all 6 bend texts where the shipped one bends for none; ``min`` 129. Against
 Matching, text by text, ``winner`` is 5 texts behind (95 % interval -8.1 to +1.9 points; McNemar p = 0.36)
-with a pipeline score of 0.702 (Matching 0.705).
+with a pipeline score of 0.702 (Matching 0.705). At seed 1, ``winner`` gives 132 again (5 of the 6 bend texts
+bent; pipeline score 0.699), where the shipped preset's three seeds gave 116-127.
 """
 from __future__ import annotations
 
