@@ -135,14 +135,18 @@ def feature_joints(feats: torch.Tensor, fps: float = FPS, trajectory: bool = Tru
     return forward_kinematics(pose, trans)
 
 
+def body_joints(f: torch.Tensor) -> torch.Tensor:
+    """``(..., 136)`` features -> ``(..., 24, 3)`` joint positions of the body alone: the root at identity and
+    the origin, the hands at rest (what ``body_error`` compares)."""
+    body = rotation_6d_to_matrix(f[..., BODY].unflatten(-1, (NUM_BODY_JOINTS, 6)))
+    eye = torch.eye(3, dtype=f.dtype).expand(f.shape[:-1] + (1, 3, 3))
+    return forward_kinematics(torch.cat([eye, body, eye, eye], -3))
+
+
 def body_error(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Per-frame mean per-joint position error (metres) of the body alone (root at identity and the origin):
     ``(..., T, 136)`` x2 -> ``(..., T)``. What interpolating body poses can be compared on."""
-    def joints(f):
-        body = rotation_6d_to_matrix(f[..., BODY].unflatten(-1, (NUM_BODY_JOINTS, 6)))
-        eye = torch.eye(3, dtype=f.dtype).expand(f.shape[:-1] + (1, 3, 3))
-        return forward_kinematics(torch.cat([eye, body, eye, eye], -3))
-    return (joints(a) - joints(b)).norm(dim=-1).mean(-1)
+    return (body_joints(a) - body_joints(b)).norm(dim=-1).mean(-1)
 
 
 def standing_height(feats: torch.Tensor, root_known: torch.Tensor | None = None) -> torch.Tensor:

@@ -48,10 +48,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from oohmg_lite import data  # noqa: E402
 from oohmg_lite.motion import load_motion_model  # noqa: E402
-from oohmg_lite.motion_features import (BODY, NUM_BODY_JOINTS, body_error, lerp_feature_keys,  # noqa: E402
-                                        to_features)
-from oohmg_lite.rotations import rotation_6d_to_matrix  # noqa: E402
-from oohmg_lite.skeleton import forward_kinematics  # noqa: E402
+from oohmg_lite import motion_features  # noqa: E402
+from oohmg_lite.motion_features import BODY, body_error, lerp_feature_keys, to_features  # noqa: E402
+from oohmg_lite.skeleton import BODY_SLICE  # noqa: E402
 
 GAPS = (5, 10, 20, 30)
 KS = (1, 5, 20)
@@ -59,9 +58,7 @@ KS = (1, 5, 20)
 
 def body_joints(f: torch.Tensor) -> torch.Tensor:
     """``(T, 136)`` features -> ``(T, 63)``: the 21 body joints' positions, root at identity and the origin."""
-    body = rotation_6d_to_matrix(f[..., BODY].unflatten(-1, (NUM_BODY_JOINTS, 6)))
-    eye = torch.eye(3, dtype=f.dtype).expand(f.shape[:-1] + (1, 3, 3))
-    return forward_kinematics(torch.cat([eye, body, eye, eye], -3))[..., 1:NUM_BODY_JOINTS + 1, :].flatten(-2)
+    return motion_features.body_joints(f)[..., BODY_SLICE, :].flatten(-2)
 
 
 def clip_features(names, fps: float, speeds=(1.0,)) -> list[tuple[tuple[str, float], torch.Tensor]]:

@@ -40,7 +40,8 @@ from oohmg_lite.eval.heldout import judge, load_suite  # noqa: E402
 from oohmg_lite.prior import load_prior  # noqa: E402
 from oohmg_lite.skeleton import body_pose  # noqa: E402
 from oohmg_lite.teacher import load_bank, load_teacher  # noqa: E402
-from oohmg_lite.text2pose import Text2PoseConfig, TextToPose, load_text2pose, noise_features, t2p_loss  # noqa: E402
+from oohmg_lite.text2pose import (Text2PoseConfig, TextToPose, load_text2pose, noise_features,  # noqa: E402
+                                   proposal_objective, t2p_loss)
 from oohmg_lite.tpa import load_tpa  # noqa: E402
 
 SUITES = {"dev": "texts/paraphrases.jsonl", "heldout": "texts/paraphrases_heldout.jsonl"}
@@ -77,7 +78,6 @@ def train_run(where: Path, beta: float, head: str, seed: int, steps: int | None 
         if head == "min":
             pull = d.min(1).values.mean()
         else:
-            from oohmg_lite.text2pose import proposal_objective
             with torch.no_grad():
                 win = proposal_objective(z, feats, prior, tpa, config.lambda_l2)[0].argmax(1)
             pull = d[torch.arange(len(d)), win].mean()
