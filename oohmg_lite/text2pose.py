@@ -32,6 +32,13 @@ With K heads the network proposes K latents per feature and the answer is the pr
 the others by ``wta_epsilon`` (multiple-choice learning). Still wordless: noise in, one forward pass and
 K TPA evaluations out. Measured in the README ("Several proposals") and notebook 03, section 9.
 
+**The Matching pull** (``Text2PoseConfig.matching_pull``; the kit's second deviation, 0 in ``paper()``): the
+baseline Matching answers a feature with the bank pose whose original-pipeline feature is nearest, a rule
+defined for noise too. ``t2p_loss`` pulls each feature's winning latent towards the prior's code of that pose
+(``MatchingTargets``), so the generator learns the real pipeline's peaks that the bank holds, where L_TPA
+alone climbs TPA's, which is fooled off the bank. Still wordless; measured in the README ("The Matching pull")
+and notebook 03, section 10.
+
 **Modes** (``train_text2pose(mode=...)``, the paper's Tab. 4 rows): ``"random"`` -- wordless noise
 features (the default, "Ours(Random+L_TPA)"); ``"text"`` -- features of real texts (here: automatic
 captions of bank poses); ``"random+text"`` -- half of each batch of each.
@@ -108,6 +115,10 @@ class Text2PoseConfig:
     # that winner (plus wta_epsilon of the others): multiple-choice learning (see ``t2p_loss``).
     heads: int = 1
     wta_epsilon: float = 0.05
+    # the pull towards Matching's answer (the kit's option, not the paper's: 0 is the paper's loss). Each noise
+    # feature's winning latent is also pulled, with this weight, towards the prior's code of the bank pose
+    # Matching returns for that feature (see ``t2p_loss``): still no text, the teacher's retrieval taught.
+    matching_pull: float = 0.0
     # what it learns from
     mode: str = "random"            # "random" (wordless) | "text" | "random+text"
     loss: str = "tpa"               # "tpa" (L_TPA, symmetric InfoNCE) | "score" (maximise the TPA score)
@@ -134,11 +145,14 @@ class Text2PoseConfig:
 
     @classmethod
     def lite(cls) -> "Text2PoseConfig":
-        """~12 minutes on a CPU core (measured 760 s, 6000 steps, beside another training); 2.4 MB of weights.
-        8 proposals per text (``heads``; the kit's deviation): 79 % on the held-out paraphrases against 54 %
-        with the paper's one (README, "Several proposals"), for ~3x the training time."""
+        """~20 minutes on a CPU core (measured 1167 s, 6000 steps, beside another training); 2.4 MB of weights.
+        The kit's two deviations: 8 proposals per text (``heads``: 79 % on the held-out paraphrases against 54 %
+        with the paper's one, for ~3x the training time; README, "Several proposals") and the Matching pull at
+        weight 3 (``matching_pull``: 88 %, against 79 % without it and Matching's 86 %; README, "The Matching
+        pull")."""
         # One thread, as the shipped weights were trained (two were ~10x slower on a shared two-core machine).
-        return cls(hidden=256, blocks=4, heads=8, epochs=6, iters_per_epoch=1000, batch_size=256, threads=1)
+        return cls(hidden=256, blocks=4, heads=8, matching_pull=3.0, epochs=6, iters_per_epoch=1000, batch_size=256,
+                   threads=1)
 
     @classmethod
     def quick(cls) -> "Text2PoseConfig":
@@ -153,6 +167,8 @@ class Text2PoseConfig:
             raise OohmgError(f"unknown text2pose loss {self.loss!r}: use one of {LOSSES}")
         if self.heads < 1 or not 0 <= self.wta_epsilon <= 1:
             raise OohmgError(f"heads must be >= 1 and wta_epsilon in [0, 1]; got {self.heads}, {self.wta_epsilon}")
+        if not 0 <= self.matching_pull < float("inf"):
+            raise OohmgError(f"matching_pull must be a finite number >= 0; got {self.matching_pull}")
         if self.lambda_l2 < 0 or self.temperature <= 0:
             raise OohmgError(f"lambda_l2 must be >= 0 and temperature > 0; got {self.lambda_l2}, "
                              f"{self.temperature}")
@@ -323,7 +339,29 @@ def proposal_objective(z: torch.Tensor, feats: torch.Tensor, prior, tpa, lambda_
     return F.cosine_similarity(pf, feats[:, None], dim=-1) - lambda_l2 * (z ** 2).mean(-1), pf
 
 
-def t2p_loss(net: nn.Module, feats: torch.Tensor, prior, tpa, config: Text2PoseConfig):
+class MatchingTargets:
+    """What the Matching pull needs of a bank: its unit pipeline features ``(N, D)`` and, for each bank pose,
+    the prior's code of it (the encoder's mean, ``(N, latent)``). ``for_features(f)`` gives, for each feature
+    of ``f (B, D)``, the code of the bank pose Matching (``eval.baselines.Matching``) would return for it."""
+
+    def __init__(self, bank, prior, dim: int):
+        if bank.features.shape[1] != dim:
+            raise OohmgError(f"the Matching pull needs a bank encoded by TPA's teacher: the bank's features are "
+                             f"{bank.features.shape[1]}-d, TPA's {dim}-d (pass bank=, or set matching_pull=0)")
+        self.features = F.normalize(bank.features.float(), dim=-1)
+        with torch.no_grad():
+            self.codes = prior.encode(body_pose(bank.poses)).mean
+
+    def to(self, device) -> "MatchingTargets":
+        self.features, self.codes = self.features.to(device), self.codes.to(device)
+        return self
+
+    def for_features(self, feats: torch.Tensor) -> torch.Tensor:
+        return self.codes[(feats @ self.features.T).argmax(1)]
+
+
+def t2p_loss(net: nn.Module, feats: torch.Tensor, prior, tpa, config: Text2PoseConfig,
+             matching: MatchingTargets | None = None):
     """One step's loss: features ``(B, D)`` -> z -> prior decoder -> TPA -> ``tpa_loss`` / ``score_loss``
     ``+ lambda_l2 * mean(z**2)``. ``net`` may be the DDP wrapper of the generator.
 
@@ -333,6 +371,12 @@ def t2p_loss(net: nn.Module, feats: torch.Tensor, prior, tpa, config: Text2PoseC
     ``wta_epsilon`` times the mean per-proposal loss of all K (so that no proposal stops learning).
     Gradient descent from one start finds the optimum nearest the mean pose; K starts find better ones
     (measured: README, "Several proposals").
+
+    With ``config.matching_pull > 0`` and ``matching`` (the kit's deviation): ``+ matching_pull *
+    mean((z_win - z_match)**2)``, where ``z_match`` is the prior's code of the bank pose Matching returns for
+    the feature. Matching's rule is defined for any direction of the feature sphere, noise included, so this
+    stays wordless; it teaches the generator the peak of the real pipeline's score that the bank holds, where
+    L_TPA alone climbs TPA's score, which is fooled off the bank (README, "On a user's words").
     """
     z = net(feats)
     # Through the rotation matrices (Gram-Schmidt of the decoder's 6D), not the raw 6D: TPA was distilled on
@@ -349,9 +393,15 @@ def t2p_loss(net: nn.Module, feats: torch.Tensor, prior, tpa, config: Text2PoseC
     align = (tpa_loss(pose_feat, feats, config.temperature) if config.loss == "tpa"
              else score_loss(pose_feat, feats))
     l2 = latent_l2(z)
+    loss = align + config.lambda_l2 * l2 + others
     with torch.no_grad():
-        score = F.cosine_similarity(pose_feat, feats, dim=-1).mean()
-    return align + config.lambda_l2 * l2 + others, {"align": align.detach(), "l2": l2.detach(), "score": score}
+        logs = {"align": align.detach(), "l2": l2.detach(),
+                "score": F.cosine_similarity(pose_feat, feats, dim=-1).mean()}
+    if config.matching_pull > 0 and matching is not None:
+        pull = ((z - matching.for_features(feats.detach())) ** 2).mean()
+        loss = loss + config.matching_pull * pull
+        logs["pull"] = pull.detach()
+    return loss, logs
 
 
 def train_text2pose(config: Text2PoseConfig | str | None = None, mode: str | None = None,
@@ -364,9 +414,10 @@ def train_text2pose(config: Text2PoseConfig | str | None = None, mode: str | Non
     config: a ``Text2PoseConfig`` or ``"lite"`` / ``"paper"``; ``mode`` / ``loss`` / ``lambda_l2``
     override the config's (defaults ``"random"``, ``"tpa"``, 0.1); quick: ``Text2PoseConfig.quick()``.
     tpa / prior: frozen, default the shipped ones. texts: the real texts of the "text" modes (default:
-    automatic captions of the teacher's bank poses). out / register: as ``tpa.train_tpa``. evaluate:
-    ``evaluate_generator`` into the report (``"pipeline"``: with the rendered CLIP score too). Runs under
-    ``torchrun``.
+    automatic captions of the teacher's bank poses). bank: the teacher's pose bank (default the shipped one):
+    those captions' poses, and Matching's answers for ``config.matching_pull``. out / register: as
+    ``tpa.train_tpa``. evaluate: ``evaluate_generator`` into the report (``"pipeline"``: with the rendered CLIP
+    score too). Runs under ``torchrun``.
     """
     config = train.preset(Text2PoseConfig, config, "text2pose")
     config = Text2PoseConfig.quick() if quick else (config or Text2PoseConfig.lite())
@@ -390,6 +441,13 @@ def _train(config, out, tpa, prior, texts, bank, progress, register, evaluate, c
     tpa.eval().requires_grad_(False)
     prior.eval().requires_grad_(False)
     dim = tpa.dim
+
+    matching = None
+    if config.matching_pull > 0:
+        if bank is None:
+            from .teacher import load_bank
+            bank = load_bank()
+        matching = MatchingTargets(bank, prior, dim)
 
     text_feats = None
     if config.mode != "random":
@@ -420,8 +478,10 @@ def _train(config, out, tpa, prior, texts, bank, progress, register, evaluate, c
         if feats.device != frozen["device"]:  # under torchrun on GPUs: follow the batch once
             tpa.to(feats.device)
             prior.to(feats.device)
+            if matching is not None:
+                matching.to(feats.device)
             frozen["device"] = feats.device
-        return t2p_loss(net, feats, prior, tpa, config)
+        return t2p_loss(net, feats, prior, tpa, config, matching)
 
     torch.manual_seed(config.seed)
     model = TextToPose(dim, config, prior=prior, tpa=tpa)
@@ -448,11 +508,18 @@ def _train(config, out, tpa, prior, texts, bank, progress, register, evaluate, c
             from .assets import read_manifest, register_asset
             from .tpa import TPA_ASSET, _upstream_hashes
             made_by = MADE_BY + ("" if config.mode == "random" else f" --mode {config.mode}")
+            if config.matching_pull != Text2PoseConfig.lite().matching_pull:  # --set sends it to runs/: say where
+                made_by += f" --set matching_pull={config.matching_pull:g} --out {_shown(out)}"
             up = _upstream_hashes(tpa.config.teacher)
             if getattr(tpa, "source", None) == TPA_ASSET:  # trained against the shipped TPA: record which
                 up["tpa_sha256"] = read_manifest()["files"][TPA_ASSET]["sha256"]
             register_asset(name, made_by=made_by, licence=LICENCE, config=train.as_plain(config), **up, **report)
     return model
+
+
+def _shown(path) -> str:
+    p = Path(path).resolve()
+    return str(p.relative_to(REPO_ROOT)) if p.is_relative_to(REPO_ROOT) else str(p)
 
 
 # ----------------------------------------------------------------------------------------------------

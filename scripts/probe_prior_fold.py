@@ -156,7 +156,7 @@ def train_seed(where: Path, seed: int, prior: str) -> None:
     out = seed_file(where, seed, prior)
     out.parent.mkdir(parents=True, exist_ok=True)
     if not out.exists():
-        config = dataclasses.replace(Text2PoseConfig.lite(), seed=seed)
+        config = dataclasses.replace(Text2PoseConfig.lite(), matching_pull=0.0, seed=seed)
         train_text2pose(config, prior=load_prior(None if prior == "shipped" else where / "prior.pt"), out=out,
                         register=False, ckpt_path=out.with_suffix(".ckpt"), progress=False, evaluate=False)
 

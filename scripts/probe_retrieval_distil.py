@@ -12,6 +12,13 @@ distance). A real text then lies in the cone of its own Matching pose, among noi
     python scripts/probe_retrieval_distil.py train --beta 1 --head min --seed 0   # ~20 min on one core
     python scripts/probe_retrieval_distil.py eval [--json FILE]                   # every run in --dir
 
+The kit now ships this pull (``Text2PoseConfig.matching_pull``, computed on the winners of the one forward pass
+``t2p_loss`` makes; this probe ran a second one). Its weight was chosen on the dev file among the lite preset's
+runs at 0 (the previous shipped generator), 1 and 3, kept in ``runs/pull/`` as ``pullW_seed0.pt``
+(``train text2pose --config lite --set matching_pull=W --out runs/pull/pullW_seed0.pt``; a second seed of the
+chosen weight: ``--set seed=1 --out runs/pull/pull3_seed1.pt``) and measured with
+``eval --dir runs/pull --json assets/results/matching_pull_lite.json``.
+
 Weights go to ``runs/probe_retrieval/`` (resumable checkpoints); nothing is shipped.
 
 Measured 2026-12-17 (``assets/results/probe_retrieval_distil.json``; lite preset, one thread, beside other
@@ -56,7 +63,7 @@ def train_run(where: Path, beta: float, head: str, seed: int, steps: int | None 
     if out.exists():
         return out
     where.mkdir(parents=True, exist_ok=True)
-    config = dataclasses.replace(Text2PoseConfig.lite(), seed=seed)
+    config = dataclasses.replace(Text2PoseConfig.lite(), matching_pull=0.0, seed=seed)  # its own pull below
     if steps:  # a smoke run
         config = dataclasses.replace(config, epochs=1, iters_per_epoch=steps)
     tpa, prior, bank = load_tpa(), load_prior(), load_bank()
@@ -103,8 +110,8 @@ def evaluate(where: Path) -> dict:
     from oohmg_lite.eval.heldout import paired
     from oohmg_lite.eval.retrieval import shown_concepts
     teacher, rows = load_teacher("mini"), {}
-    gens = {"matching": Matching(teacher), "shipped (beta 0, seed 0)": load_text2pose()}
-    gens |= {f.stem: load_text2pose(str(f)) for f in sorted(where.glob("beta*.pt"))}
+    gens = {"matching": Matching(teacher), "shipped": load_text2pose()}
+    gens |= {f.stem: load_text2pose(str(f)) for f in sorted(where.glob("*.pt"))}
     ref = None
     for name, g in gens.items():
         rec, hits, scores = {}, [], []
@@ -131,9 +138,42 @@ def evaluate(where: Path) -> dict:
     return rows
 
 
+def pull_targets(fit_steps: int = 300) -> dict:
+    """What the pull's target decodes to, on the 160 texts: Matching's bank pose, the prior's decoding of the
+    encoder's mean for it (the pull's target), and of a latent fitted to its joints (Adam, ``fit_steps``)."""
+    from oohmg_lite.eval.baselines import Matching
+    from oohmg_lite.skeleton import forward_kinematics, full_pose
+    teacher, prior = load_teacher("mini"), load_prior()
+    texts, concepts = load_suite(tuple(SUITES.values()))
+    poses = Matching(teacher).generate(texts)
+    tf = F.normalize(teacher.encode_text(texts).float(), dim=-1)
+    target = forward_kinematics(poses)
+    with torch.no_grad():
+        z0 = prior.encode(body_pose(poses)).mean
+    z = z0.clone().requires_grad_(True)
+    opt = torch.optim.Adam([z], lr=0.05)
+    for _ in range(fit_steps):
+        loss = (forward_kinematics(full_pose(prior.decode_axis_angle(z))) - target).norm(dim=-1).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    out = {}
+    with torch.no_grad():
+        for name, p, zz in (("matching", poses, None), ("encoder mean (the pull's target)", None, z0),
+                            (f"latent fitted to the joints ({fit_steps} Adam steps)", None, z.detach())):
+            p = p if zz is None else full_pose(prior.decode_axis_angle(zz).float())
+            pipe = F.normalize(teacher.original_pipeline(p).float(), dim=-1)
+            out[name] = {"hits": judge(p, concepts)["hits"], "n": len(texts),
+                         "pipeline_score": round(float((pipe * tf).sum(-1).mean()), 4),
+                         "joint_error_m": round(float((forward_kinematics(p) - target).norm(dim=-1).mean()), 4),
+                         "mean_z2": None if zz is None else round(float((zz ** 2).mean()), 3)}
+            print(name, json.dumps(out[name]), flush=True)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("what", choices=("train", "eval"))
+    ap.add_argument("what", choices=("train", "eval", "targets"))
     ap.add_argument("--beta", type=float, default=1.0)
     ap.add_argument("--head", choices=("min", "winner"), default="min")
     ap.add_argument("--seed", type=int, default=0)
@@ -146,7 +186,14 @@ def main() -> None:
         print(train_run(Path(a.dir), a.beta, a.head, a.seed, a.steps))
         return
     torch.set_num_threads(a.threads)
-    out = evaluate(Path(a.dir))
+    if a.what == "targets":  # a block of its own in --json
+        old = json.loads(Path(a.json).read_text()) if a.json and Path(a.json).exists() else {}
+        out = {**old, "pull_targets": pull_targets()}
+    else:
+        out = evaluate(Path(a.dir))
+        old = json.loads(Path(a.json).read_text()) if a.json and Path(a.json).exists() else {}
+        if "pull_targets" in old:  # made by `targets`: kept
+            out["pull_targets"] = old["pull_targets"]
     if a.json:
         from oohmg_lite.assets import atomic_write
         atomic_write(a.json, lambda tmp: Path(tmp).write_text(json.dumps(out, indent=1) + "\n"))

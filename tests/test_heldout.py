@@ -105,14 +105,17 @@ def test_matching_on_the_suite_beats_chance():
 
 
 def test_wordless_generator_on_the_suite():
-    """Measured on the shipped models (experiment paraphrases): the wordless generator with 8 proposals
-    127 / 160 = 0.79 [0.73, 0.85], 1 left/right swap; the paper's one proposal gave 87 / 160, 13 swaps."""
-    rep = H.paraphrase_report(methods=("wordless",))
-    g = rep["rows"][0]
+    """Measured on the shipped models (experiment paraphrases): the wordless generator with 8 proposals and
+    the Matching pull 140 / 160 = 0.88 [0.81, 0.92], 3 left/right swaps, TPA-pipeline cosine 0.976, pipeline
+    score 0.683; Matching 137 / 160. Before the pull 127 / 160; the paper's one proposal gave 87 / 160."""
+    rep = H.paraphrase_report(methods=("matching", "wordless"))
+    m, g = ({r["method"]: r for r in rep["rows"]}[k] for k in ("matching", "wordless"))
     assert g["method"] == "wordless" and g["n"] == 160
-    assert g["accuracy"] >= 0.75                                   # issue 9: the wordless generator >= 75 %
+    assert g["accuracy"] >= 0.8                                    # issue 9: the wordless generator >= 75 %
+    assert g["hits"] >= m["hits"] - 0.05 * g["n"]                  # and within 5 points of retrieval
     assert g["lr_swaps"] < 0.05 * g["n"]                           # and left/right swaps under 5 %
-    assert g["tpa_pipeline_cos"] >= 0.96 and g["pipeline_score"] >= 0.68
+    assert g["tpa_pipeline_cos"] >= 0.97 and g["pipeline_score"] >= 0.66
+    assert len(g["concepts_never_hit"]) <= 1
 
 
 def test_readme_table_is_the_shipped_results_file():

@@ -254,7 +254,7 @@ def test_two_step_tpa_distillation_then_generator_and_metric(teacher, small_bank
     assert again.config.teacher == teacher.name and torch.allclose(again.encode_pose(bank.poses[:3]), pose_feats)
     # the generator and the CLIP-score metric take it unchanged
     gcfg = dataclasses.replace(Text2PoseConfig.quick(), iters_per_epoch=2)
-    gen = train_text2pose(gcfg, tpa=model, progress=False, evaluate=False, cache_dir=tmp_path)
+    gen = train_text2pose(gcfg, tpa=model, bank=bank, progress=False, evaluate=False, cache_dir=tmp_path)
     poses = gen.generate(TEXTS[:2])
     assert poses.shape == (2, 24, 3) and torch.isfinite(poses).all()
     score = metrics.teacher_score(TEXTS[:2], poses, teacher)

@@ -10,7 +10,7 @@ from oohmg_lite.assets import read_manifest
 from oohmg_lite.errors import OohmgError
 
 # Measured with the shipped wordless generator (its manifest entry has the report); margins below.
-SHIPPED_MIN_CONCEPT_ACC = 0.45  # measured 0.5769 (15 of 26 prompts); chance ~0.026
+SHIPPED_MIN_CONCEPT_ACC = 0.8  # measured 1.0 (26 of 26 prompts; 0.8846 before the Matching pull); chance ~0.026
 
 
 def _shipped(*names):
@@ -245,3 +245,49 @@ def test_shipped_generator_was_trained_against_the_shipped_tpa_and_prior():
     entry = files["text2pose/t2p_wordless_lite.pt"]
     assert entry["tpa_sha256"] == files["tpa/tpa_lite.pt"]["sha256"]
     assert entry["prior_sha256"] == files["prior/vposer_lite.pt"]["sha256"]
+
+
+# ---------------------------------------------------------------------------------------------- Matching pull
+def test_matching_pull_is_checked():
+    import dataclasses
+    assert t2p.Text2PoseConfig.paper().matching_pull == 0 and t2p.Text2PoseConfig.lite().matching_pull == 3
+    for bad in (-0.5, float("nan"), float("inf")):
+        with pytest.raises(OohmgError, match="matching_pull"):
+            dataclasses.replace(t2p.Text2PoseConfig.quick(), matching_pull=bad).check()
+
+
+def test_matching_targets_are_matchings_answers_and_refuse_another_teachers_bank():
+    _shipped("prior/vposer_lite.pt", "teacher/mini.pt")
+    from oohmg_lite.eval.baselines import Matching
+    from oohmg_lite.prior import load_prior
+    from oohmg_lite.skeleton import body_pose
+    from oohmg_lite.teacher import Bank, load_bank, load_teacher
+
+    bank, prior = load_bank(), load_prior()
+    m = t2p.MatchingTargets(bank, prior, bank.features.shape[1])
+    f = t2p.noise_features(64, bank.features.shape[1], torch.Generator().manual_seed(3))
+    idx, _ = Matching(load_teacher("mini"), bank).match(f)
+    want = prior.encode(body_pose(bank.poses[idx[:, 0]])).mean
+    assert torch.allclose(m.for_features(f), want, atol=1e-5)
+    assert len(set(idx[:, 0].tolist())) > 20          # noise reaches many bank poses, not one
+    small = Bank(bank.poses[:4], torch.randn(4, 16), bank.labels[:4], "other")
+    with pytest.raises(OohmgError, match="bank encoded by TPA's teacher"):
+        t2p.MatchingTargets(small, prior, bank.features.shape[1])
+
+
+def test_matching_pull_brings_the_generator_to_matchings_answers():
+    """Quick runs with and without the pull: with it, the generator's latents for fresh noise lie nearer the
+    prior's codes of Matching's answers (what the pull teaches), and the loss logs the pull."""
+    import dataclasses
+    _shipped("tpa/tpa_lite.pt", "prior/vposer_lite.pt", "teacher/mini.pt")
+    from oohmg_lite.teacher import load_bank
+
+    dist = {}
+    for pull in (0.0, 4.0):
+        cfg = dataclasses.replace(t2p.Text2PoseConfig.quick(), matching_pull=pull)
+        g = t2p.train_text2pose(cfg, progress=False, evaluate=False)
+        assert ("pull" in g.history) == (pull > 0)
+        m = t2p.MatchingTargets(load_bank(), g.prior, g.dim)
+        f = t2p.noise_features(512, g.dim, torch.Generator().manual_seed(11))
+        dist[pull] = float(((g.latent(f) - m.for_features(f)) ** 2).mean())
+    assert dist[4.0] < 0.8 * dist[0.0], dist  # measured 0.54 against 0.81 (120 quick steps)

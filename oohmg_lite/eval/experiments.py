@@ -165,16 +165,17 @@ def clear_cache() -> None:
 def generator_config(config=None, mode: str = "random", loss: str = "tpa", lambda_l2: float = 0.1,
                      steps: int | None = None):
     """The ``text2pose.Text2PoseConfig`` of one run: lite's architecture overridden by the experiment's sizes,
-    with the paper's one proposal per text (these runs are the paper's ablations; the shipped generator's
-    proposals are measured by the ``paraphrases`` experiment and notebook 03, section 9)."""
+    with the paper's one proposal per text and the paper's loss, without the Matching pull (these runs are the
+    paper's ablations; the shipped generator's proposals and pull are measured by the ``paraphrases`` experiment
+    and notebook 03, sections 9 and 10)."""
     from ..text2pose import Text2PoseConfig
 
     c = _config(config)
     steps = c.steps if steps is None else int(steps)
     if steps < 1:
         raise OohmgError(f"steps must be >= 1, got {steps}")
-    return dataclasses.replace(Text2PoseConfig.lite(), hidden=c.hidden, blocks=c.blocks, heads=1, epochs=1,
-                               iters_per_epoch=steps, batch_size=c.batch_size, lr=c.lr, seed=c.seed,
+    return dataclasses.replace(Text2PoseConfig.lite(), hidden=c.hidden, blocks=c.blocks, heads=1, matching_pull=0.0,
+                               epochs=1, iters_per_epoch=steps, batch_size=c.batch_size, lr=c.lr, seed=c.seed,
                                threads=c.threads, mode=mode, loss=loss, lambda_l2=float(lambda_l2)).check()
 
 
