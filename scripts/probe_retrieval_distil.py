@@ -102,6 +102,54 @@ def train_run(where: Path, beta: float, head: str, seed: int, steps: int | None 
     return out
 
 
+def fit_latents(poses: torch.Tensor, prior, steps: int = 300) -> torch.Tensor:
+    """Latents whose decodings match ``poses``' joints (Adam from the encoder's mean, ``steps`` steps)."""
+    from oohmg_lite.skeleton import forward_kinematics, full_pose
+    target = forward_kinematics(poses)
+    with torch.no_grad():
+        z = prior.encode(body_pose(poses)).mean
+    z.requires_grad_(True)
+    opt = torch.optim.Adam([z], lr=0.05)
+    for _ in range(steps):
+        loss = (forward_kinematics(full_pose(prior.decode_axis_angle(z))) - target).norm(dim=-1).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    return z.detach()
+
+
+def train_fitted(where: Path, weight: float, seed: int) -> Path:
+    """The kit's pull (``t2p_loss``, weight ``weight``) towards latents fitted to the bank poses' joints instead
+    of the encoder's mean (``pull_targets`` measures both); the lite preset otherwise."""
+    from oohmg_lite.text2pose import MatchingTargets
+    out = where / f"fitted{weight:g}_seed{seed}.pt"
+    if out.exists():
+        return out
+    where.mkdir(parents=True, exist_ok=True)
+    config = dataclasses.replace(Text2PoseConfig.lite(), matching_pull=weight, seed=seed)
+    tpa, prior, bank = load_tpa(), load_prior(), load_bank()
+    tpa.eval().requires_grad_(False)
+    prior.eval().requires_grad_(False)
+    matching = MatchingTargets(bank, prior, tpa.dim)
+    cache = where / "fitted_codes.pt"
+    with train.torch_threads(config.threads):
+        if cache.exists():
+            matching.codes = torch.load(cache, weights_only=True)
+        else:
+            matching.codes = torch.cat([fit_latents(bank.poses[i:i + 1000], prior) for i in range(0, len(bank), 1000)])
+            torch.save(matching.codes, cache)
+        torch.manual_seed(config.seed)
+        model = TextToPose(tpa.dim, config, prior=prior, tpa=tpa)
+        train.fit(model, lambda step, bs, g: noise_features(bs, tpa.dim, g),
+                  lambda net, feats: t2p_loss(net, feats, prior, tpa, config, matching), steps=config.steps,
+                  lr=config.lr, batch_size=config.batch_size, weight_decay=config.weight_decay, grad_clip=1.0,
+                  ckpt_path=out.with_suffix(".ckpt"), config=config, progress=False, seed=config.seed,
+                  desc=out.stem, log_every=train.log_interval(config.steps))
+    model.eval()
+    train.save_weights(model, out, {**dataclasses.asdict(config), "dim": tpa.dim}, targets="fitted")
+    return out
+
+
 @torch.no_grad()
 def evaluate(where: Path) -> dict:
     """Hits, swaps and pyrender pipeline score on the dev / held-out files for the shipped generator and every
@@ -173,7 +221,7 @@ def pull_targets(fit_steps: int = 300) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("what", choices=("train", "eval", "targets"))
+    ap.add_argument("what", choices=("train", "train-fitted", "eval", "targets"))
     ap.add_argument("--beta", type=float, default=1.0)
     ap.add_argument("--head", choices=("min", "winner"), default="min")
     ap.add_argument("--seed", type=int, default=0)
@@ -184,6 +232,9 @@ def main() -> None:
     a = ap.parse_args()
     if a.what == "train":
         print(train_run(Path(a.dir), a.beta, a.head, a.seed, a.steps))
+        return
+    if a.what == "train-fitted":  # --beta: the pull's weight
+        print(train_fitted(Path(a.dir), a.beta, a.seed))
         return
     torch.set_num_threads(a.threads)
     if a.what == "targets":  # a block of its own in --json
