@@ -118,6 +118,7 @@ class Text2PoseConfig:
     # the pull towards Matching's answer (the kit's option, not the paper's: 0 is the paper's loss). Each noise
     # feature's winning latent is also pulled, with this weight, towards the prior's code of the bank pose
     # Matching returns for that feature (see ``t2p_loss``): still no text, the teacher's retrieval taught.
+    # Wordless training only: the "text" modes train without it (the paper's Tab. 4 rows), whatever is set.
     matching_pull: float = 0.0
     # what it learns from
     mode: str = "random"            # "random" (wordless) | "text" | "random+text"
@@ -155,6 +156,12 @@ class Text2PoseConfig:
                    threads=1)
 
     @classmethod
+    def lite_without_pull(cls) -> "Text2PoseConfig":
+        """``lite()`` with the paper's loss, L_TPA alone (``matching_pull`` 0): the preset of the generator shipped
+        before the Matching pull, and of the experiments and probes that ran it."""
+        return dataclasses.replace(cls.lite(), matching_pull=0.0)
+
+    @classmethod
     def quick(cls) -> "Text2PoseConfig":
         """Seconds: tests and smoke runs."""
         return dataclasses.replace(cls.lite(), hidden=64, blocks=1, heads=1, epochs=1, iters_per_epoch=120,
@@ -167,7 +174,7 @@ class Text2PoseConfig:
             raise OohmgError(f"unknown text2pose loss {self.loss!r}: use one of {LOSSES}")
         if self.heads < 1 or not 0 <= self.wta_epsilon <= 1:
             raise OohmgError(f"heads must be >= 1 and wta_epsilon in [0, 1]; got {self.heads}, {self.wta_epsilon}")
-        if not 0 <= self.matching_pull < float("inf"):
+        if not isinstance(self.matching_pull, (int, float)) or not 0 <= self.matching_pull < float("inf"):
             raise OohmgError(f"matching_pull must be a finite number >= 0; got {self.matching_pull}")
         if self.lambda_l2 < 0 or self.temperature <= 0:
             raise OohmgError(f"lambda_l2 must be >= 0 and temperature > 0; got {self.lambda_l2}, "
@@ -348,9 +355,10 @@ class MatchingTargets:
         if bank.features.shape[1] != dim:
             raise OohmgError(f"the Matching pull needs a bank encoded by TPA's teacher: the bank's features are "
                              f"{bank.features.shape[1]}-d, TPA's {dim}-d (pass bank=, or set matching_pull=0)")
-        self.features = F.normalize(bank.features.float(), dim=-1)
+        device = prior.mu.weight.device
+        self.features = F.normalize(bank.features.float(), dim=-1).to(device)
         with torch.no_grad():
-            self.codes = prior.encode(body_pose(bank.poses)).mean
+            self.codes = prior.encode(body_pose(bank.poses).to(device)).mean
 
     def to(self, device) -> "MatchingTargets":
         self.features, self.codes = self.features.to(device), self.codes.to(device)
@@ -423,6 +431,8 @@ def train_text2pose(config: Text2PoseConfig | str | None = None, mode: str | Non
     config = Text2PoseConfig.quick() if quick else (config or Text2PoseConfig.lite())
     over = {k: v for k, v in {"mode": mode, "loss": loss, "lambda_l2": lambda_l2}.items() if v is not None}
     config = dataclasses.replace(config, **over).check()
+    if config.mode != "random" and config.matching_pull:  # the pull is the wordless mode's: recorded as not run
+        config = dataclasses.replace(config, matching_pull=0.0)
     with train.torch_threads(config.threads):
         return _train(config, out, tpa, prior, texts, bank, progress, register, evaluate, Path(cache_dir),
                       ckpt_path)
@@ -508,7 +518,7 @@ def _train(config, out, tpa, prior, texts, bank, progress, register, evaluate, c
             from .assets import read_manifest, register_asset
             from .tpa import TPA_ASSET, _upstream_hashes
             made_by = MADE_BY + ("" if config.mode == "random" else f" --mode {config.mode}")
-            if config.matching_pull != Text2PoseConfig.lite().matching_pull:  # --set sends it to runs/: say where
+            if config.mode == "random" and config.matching_pull != Text2PoseConfig.lite().matching_pull:  # --set: where
                 made_by += f" --set matching_pull={config.matching_pull:g} --out {_shown(out)}"
             up = _upstream_hashes(tpa.config.teacher)
             if getattr(tpa, "source", None) == TPA_ASSET:  # trained against the shipped TPA: record which

@@ -40,7 +40,7 @@ from oohmg_lite.eval.methods import TEXT_MODE_WEIGHTS  # noqa: E402
 from oohmg_lite.eval.retrieval import shown_concepts  # noqa: E402
 from oohmg_lite.skeleton import full_pose  # noqa: E402
 from oohmg_lite.teacher import load_teacher  # noqa: E402
-from oohmg_lite.text2pose import load_text2pose, proposal_objective, train_text2pose  # noqa: E402
+from oohmg_lite.text2pose import Text2PoseConfig, load_text2pose, proposal_objective, train_text2pose  # noqa: E402
 from oohmg_lite.tpa import load_tpa, train_tpa  # noqa: E402
 
 SUITES = {"dev": "texts/paraphrases.jsonl", "heldout": "texts/paraphrases_heldout.jsonl"}
@@ -96,7 +96,7 @@ def redistil(teacher, where: Path) -> dict:
     new = load_tpa(str(where / "tpa.pt"))
     for mode in ("random", "text"):
         if not (where / f"t2p_{mode}.pt").exists():
-            train_text2pose("lite", mode=mode, tpa=new, out=where / f"t2p_{mode}.pt", register=False,
+            train_text2pose(Text2PoseConfig.lite_without_pull(), mode=mode, tpa=new, out=where / f"t2p_{mode}.pt", register=False,
                             ckpt_path=where / f"t2p_{mode}.ckpt", progress=False)
     tpas = {"shipped_tpa": load_tpa(), "new_tpa": new}
     runs = {"wordless, shipped": load_text2pose(),

@@ -78,7 +78,7 @@ def train(where: Path) -> None:
                     ckpt_path=where / "prior.ckpt", progress=False)
     for mode in MODES:
         if not (where / f"t2p_{mode}.pt").exists():
-            train_text2pose("lite", mode=mode, prior=load_prior(where / "prior.pt"), out=where / f"t2p_{mode}.pt",
+            train_text2pose(Text2PoseConfig.lite_without_pull(), mode=mode, prior=load_prior(where / "prior.pt"), out=where / f"t2p_{mode}.pt",
                             register=False, ckpt_path=where / f"t2p_{mode}.ckpt", progress=False, evaluate=False)
 
 
@@ -156,7 +156,7 @@ def train_seed(where: Path, seed: int, prior: str) -> None:
     out = seed_file(where, seed, prior)
     out.parent.mkdir(parents=True, exist_ok=True)
     if not out.exists():
-        config = dataclasses.replace(Text2PoseConfig.lite(), matching_pull=0.0, seed=seed)
+        config = dataclasses.replace(Text2PoseConfig.lite_without_pull(), seed=seed)
         train_text2pose(config, prior=load_prior(None if prior == "shipped" else where / "prior.pt"), out=out,
                         register=False, ckpt_path=out.with_suffix(".ckpt"), progress=False, evaluate=False)
 

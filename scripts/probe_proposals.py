@@ -60,7 +60,7 @@ def main() -> None:
     for starts in (1, 8):
         report(f"VPoserOptimize, {starts} start{'s' * (starts > 1)}", VPoserOptimize(starts=starts))
     for i, (name, over) in enumerate(RUNS.items()):
-        cfg = dataclasses.replace(Text2PoseConfig.lite(), matching_pull=0.0, **over)
+        cfg = dataclasses.replace(Text2PoseConfig.lite_without_pull(), **over)
         report(name, train_text2pose(cfg, out=out / f"run{i}.pt", ckpt_path=out / f"run{i}.ckpt", progress=False,
                                      evaluate=False))
 

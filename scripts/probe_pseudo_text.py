@@ -70,7 +70,7 @@ def main() -> None:
     if not (where / "t2p.pt").exists():
         t2p.noise_features = mixed          # what train_text2pose's batches draw ("random" mode)
         try:
-            t2p.train_text2pose("lite", out=where / "t2p.pt", register=False, ckpt_path=where / "t2p.ckpt",
+            t2p.train_text2pose(t2p.Text2PoseConfig.lite_without_pull(), out=where / "t2p.pt", register=False, ckpt_path=where / "t2p.ckpt",
                                 progress=False, evaluate=False, tpa=tpa, prior=prior)
         finally:
             t2p.noise_features = paper_noise

@@ -10,14 +10,18 @@ the latent penalty, relaxed winner-takes-all) plus ``beta`` times that pull (mea
 distance). A real text then lies in the cone of its own Matching pose, among noise that taught that pose.
 
     python scripts/probe_retrieval_distil.py train --beta 1 --head min --seed 0   # ~20 min on one core
-    python scripts/probe_retrieval_distil.py eval [--json FILE]                   # every run in --dir
+    python scripts/probe_retrieval_distil.py eval [--json FILE]                   # every *_seed*.pt in --dir
+    python scripts/probe_retrieval_distil.py targets --json FILE    # what the pull's target decodes to
+    python scripts/probe_retrieval_distil.py train-fitted --beta 3 --dir runs/pull  # pull to fitted latents
 
 The kit now ships this pull (``Text2PoseConfig.matching_pull``, computed on the winners of the one forward pass
 ``t2p_loss`` makes; this probe ran a second one). Its weight was chosen on the dev file among the lite preset's
 runs at 0 (the previous shipped generator), 1 and 3, kept in ``runs/pull/`` as ``pullW_seed0.pt``
 (``train text2pose --config lite --set matching_pull=W --out runs/pull/pullW_seed0.pt``; a second seed of the
 chosen weight: ``--set seed=1 --out runs/pull/pull3_seed1.pt``) and measured with
-``eval --dir runs/pull --json assets/results/matching_pull_lite.json``.
+``eval --dir runs/pull --json assets/results/matching_pull_lite.json``. Pulling towards latents fitted to the
+bank poses' joints (``train-fitted``; their decodings are 1.8 cm from the bank poses, the encoder mean's 7.3)
+gave 133 of 160 and a pipeline score of 0.679, below the shipped 140 and 0.683.
 
 Weights go to ``runs/probe_retrieval/`` (resumable checkpoints); nothing is shipped.
 
@@ -63,7 +67,7 @@ def train_run(where: Path, beta: float, head: str, seed: int, steps: int | None 
     if out.exists():
         return out
     where.mkdir(parents=True, exist_ok=True)
-    config = dataclasses.replace(Text2PoseConfig.lite(), matching_pull=0.0, seed=seed)  # its own pull below
+    config = dataclasses.replace(Text2PoseConfig.lite_without_pull(), seed=seed)  # its own pull below
     if steps:  # a smoke run
         config = dataclasses.replace(config, epochs=1, iters_per_epoch=steps)
     tpa, prior, bank = load_tpa(), load_prior(), load_bank()
@@ -159,7 +163,7 @@ def evaluate(where: Path) -> dict:
     from oohmg_lite.eval.retrieval import shown_concepts
     teacher, rows = load_teacher("mini"), {}
     gens = {"matching": Matching(teacher), "shipped": load_text2pose()}
-    gens |= {f.stem: load_text2pose(str(f)) for f in sorted(where.glob("*.pt"))}
+    gens |= {f.stem: load_text2pose(str(f)) for f in sorted(where.glob("*_seed*.pt"))}
     ref = None
     for name, g in gens.items():
         rec, hits, scores = {}, [], []

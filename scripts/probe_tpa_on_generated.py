@@ -70,7 +70,7 @@ def load_new_tpa():
 
 if stage == "t2p":
     tpa = load_new_tpa(); t0 = time.time()
-    G = T2P.train_text2pose("lite", tpa=tpa, prior=prior, progress=False, register=False, evaluate=False,
+    G = T2P.train_text2pose(T2P.Text2PoseConfig.lite_without_pull(), tpa=tpa, prior=prior, progress=False, register=False, evaluate=False,
                             ckpt_path=OUT / "t2p.ckpt")
     torch.save(G.state_dict(), OUT / "t2p_new.pt"); log("t2p train s", round(time.time() - t0))
 

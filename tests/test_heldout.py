@@ -111,10 +111,10 @@ def test_wordless_generator_on_the_suite():
     rep = H.paraphrase_report(methods=("matching", "wordless"))
     m, g = ({r["method"]: r for r in rep["rows"]}[k] for k in ("matching", "wordless"))
     assert g["method"] == "wordless" and g["n"] == 160
-    assert g["accuracy"] >= 0.8                                    # issue 9: the wordless generator >= 75 %
+    assert g["accuracy"] >= 0.8                                    # issue 9 asks >= 75 %; measured 0.875
     assert g["hits"] >= m["hits"] - 0.05 * g["n"]                  # and within 5 points of retrieval
     assert g["lr_swaps"] < 0.05 * g["n"]                           # and left/right swaps under 5 %
-    assert g["tpa_pipeline_cos"] >= 0.97 and g["pipeline_score"] >= 0.66
+    assert g["tpa_pipeline_cos"] >= 0.97 and g["pipeline_score"] >= 0.68
     assert len(g["concepts_never_hit"]) <= 1
 
 

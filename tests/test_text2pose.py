@@ -10,7 +10,7 @@ from oohmg_lite.assets import read_manifest
 from oohmg_lite.errors import OohmgError
 
 # Measured with the shipped wordless generator (its manifest entry has the report); margins below.
-SHIPPED_MIN_CONCEPT_ACC = 0.8  # measured 1.0 (26 of 26 prompts; 0.8846 before the Matching pull); chance ~0.026
+SHIPPED_MIN_CONCEPT_ACC = 0.8  # measured 1.0 (26 of 26 prompts; 0.8462 before the Matching pull); chance 0.043
 
 
 def _shipped(*names):
@@ -215,6 +215,7 @@ def test_quick_text_mode_trains_on_the_given_texts(tmp_path):
     model = t2p.train_text2pose(quick=True, mode="random+text", texts=texts, progress=False, evaluate=False,
                                 cache_dir=tmp_path)
     assert model.report["texts"] == len(texts) and len(list(tmp_path.glob("texts_*.pt"))) == 1
+    assert model.config.matching_pull == 0         # the pull is the wordless mode's (lite and quick set 3)
     assert model.history["loss"][-1] < model.history["loss"][0]
 
 
@@ -251,7 +252,7 @@ def test_shipped_generator_was_trained_against_the_shipped_tpa_and_prior():
 def test_matching_pull_is_checked():
     import dataclasses
     assert t2p.Text2PoseConfig.paper().matching_pull == 0 and t2p.Text2PoseConfig.lite().matching_pull == 3
-    for bad in (-0.5, float("nan"), float("inf")):
+    for bad in (-0.5, float("nan"), float("inf"), None):
         with pytest.raises(OohmgError, match="matching_pull"):
             dataclasses.replace(t2p.Text2PoseConfig.quick(), matching_pull=bad).check()
 

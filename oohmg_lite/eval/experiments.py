@@ -174,7 +174,7 @@ def generator_config(config=None, mode: str = "random", loss: str = "tpa", lambd
     steps = c.steps if steps is None else int(steps)
     if steps < 1:
         raise OohmgError(f"steps must be >= 1, got {steps}")
-    return dataclasses.replace(Text2PoseConfig.lite(), hidden=c.hidden, blocks=c.blocks, heads=1, matching_pull=0.0,
+    return dataclasses.replace(Text2PoseConfig.lite_without_pull(), hidden=c.hidden, blocks=c.blocks, heads=1,
                                epochs=1, iters_per_epoch=steps, batch_size=c.batch_size, lr=c.lr, seed=c.seed,
                                threads=c.threads, mode=mode, loss=loss, lambda_l2=float(lambda_l2)).check()
 

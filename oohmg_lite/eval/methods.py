@@ -6,7 +6,7 @@ from __future__ import annotations
 from ..errors import OohmgError
 
 POSE_METHODS = ("wordless", "text", "matching", "optimize", "vposer-optimize")
-TEXT_MODE_WEIGHTS = "text2pose/t2p_text_lite.pt"  # made by: train t2p --mode text --set matching_pull=0
+TEXT_MODE_WEIGHTS = "text2pose/t2p_text_lite.pt"  # made by: train t2p --mode text (no pull)
 
 
 def pose_generator(method: str, objective: str = "tpa", starts: int = 1, seed: int = 0):
