@@ -202,13 +202,7 @@ def pull_targets(fit_steps: int = 300) -> dict:
     target = forward_kinematics(poses)
     with torch.no_grad():
         z0 = prior.encode(body_pose(poses)).mean
-    z = z0.clone().requires_grad_(True)
-    opt = torch.optim.Adam([z], lr=0.05)
-    for _ in range(fit_steps):
-        loss = (forward_kinematics(full_pose(prior.decode_axis_angle(z))) - target).norm(dim=-1).mean()
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
+    z = fit_latents(poses, prior, fit_steps)
     out = {}
     with torch.no_grad():
         for name, p, zz in (("matching", poses, None), ("encoder mean (the pull's target)", None, z0),
