@@ -68,19 +68,23 @@ def test_render_writes_five_views(tmp_path):
 def test_motion_root_path_on_the_command_line():
     """15 s of a held pose: the pelvis stays with the root path (the default) and wanders without it. The
     default also stands the body on the floor (feet.clean_feet: no frame's lowest joint below the sole);
-    ``--no-fix-feet`` keeps the model's own height, which (since the position loss, notebook 04 section 7)
-    stands near the floor by itself (measured: median +0.016 m for this text; the earlier weights sank to
-    -0.10 m)."""
-    drift, floor = {}, {}
+    ``--no-fix-feet`` keeps the model's own height and legs, which (since the position loss, notebook 04
+    section 7) stand near the floor by themselves, inside the mocap's own range of floors (-0.004 to +0.086 m;
+    measured: median +0.033 m for this text with the generator's pose after the Matching pull, +0.016 m
+    before; the earlier motion weights sank to -0.10 m), and the clean-up moves them (measured: 0.45 m at most,
+    a foot held still by IK)."""
+    drift, floor, joints = {}, {}, {}
     for flag in ((), ("--no-root-path",), ("--no-fix-feet",)):
         (o,) = _lines(run("motion", "a person squatting down low", "--frames", "301", "--jsonl", *flag))
-        joints = np.array(o["joints"])
-        pelvis = joints[:, 0, [0, 2]]
+        joints[flag] = j = np.array(o["joints"])
+        pelvis = j[:, 0, [0, 2]]
         drift[flag] = float(np.linalg.norm(pelvis - pelvis[0], axis=-1).max())
-        floor[flag] = float(np.median(joints[..., 1].min(-1)))
+        floor[flag] = float(np.median(j[..., 1].min(-1)))
     assert drift[()] < 0.05 and drift[("--no-root-path",)] > 0.5 and drift[("--no-fix-feet",)] < 0.05, drift
     from oohmg_lite.feet import SOLE
-    assert SOLE - 1e-3 <= floor[()] < 0.05 and -0.03 < floor[("--no-fix-feet",)] < SOLE - 2e-3, floor
+    assert SOLE - 1e-3 <= floor[()] < 0.05 and -0.03 < floor[("--no-fix-feet",)] < 0.09, floor
+    moved = float(np.abs(joints[()] - joints[("--no-fix-feet",)]).max())
+    assert 1e-3 < moved < 1.0, moved            # the clean-up did something; no joint moved a metre
 
 
 @pytest.mark.parametrize("args,needles", [
