@@ -263,7 +263,7 @@ def test_play_advances_frames(probe):
         assert b["time"] != a["time"], f"the animation's time did not advance while playing: {a} -> {b}"
         assert max(changes) > 0.01, \
             f"the canvas did not follow the frames: at most {max(changes):.2%} of its pixels changed"
-        deadline = time.time() + 5
+        deadline = time.time() + 15  # the sync is a kernel round trip: seconds on two busy cores (once > 5 s)
         while int(lab.kernel_eval(page, "player.frame")) == 0 and time.time() < deadline:
             page.wait_for_timeout(200)
         assert int(lab.kernel_eval(page, "player.frame")) > 0, "pausing did not bring the frame back to Python"
