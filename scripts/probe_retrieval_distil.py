@@ -51,8 +51,8 @@ from oohmg_lite.eval.heldout import judge, load_suite  # noqa: E402
 from oohmg_lite.prior import load_prior  # noqa: E402
 from oohmg_lite.skeleton import body_pose  # noqa: E402
 from oohmg_lite.teacher import load_bank, load_teacher  # noqa: E402
-from oohmg_lite.text2pose import (Text2PoseConfig, TextToPose, load_text2pose, noise_features,  # noqa: E402
-                                   proposal_objective, t2p_loss)
+from oohmg_lite.text2pose import (MatchingTargets, Text2PoseConfig, TextToPose, load_text2pose,  # noqa: E402
+                                   noise_features, proposal_objective, t2p_loss)
 from oohmg_lite.tpa import load_tpa  # noqa: E402
 
 SUITES = {"dev": "texts/paraphrases.jsonl", "heldout": "texts/paraphrases_heldout.jsonl"}
@@ -73,10 +73,8 @@ def train_run(where: Path, beta: float, head: str, seed: int, steps: int | None 
     tpa, prior, bank = load_tpa(), load_prior(), load_bank()
     tpa.eval().requires_grad_(False)
     prior.eval().requires_grad_(False)
-    bank_feats = F.normalize(bank.features.float(), dim=-1)
-    with torch.no_grad():
-        targets = prior.encode(body_pose(bank.poses)).mean          # (N_bank, latent): the prior's own code
     dim = tpa.dim
+    matching = MatchingTargets(bank, prior, dim)    # the prior's code of Matching's bank pose, per feature
 
     def batch_fn(step, bs, g):
         return noise_features(bs, dim, g)
@@ -84,7 +82,7 @@ def train_run(where: Path, beta: float, head: str, seed: int, steps: int | None 
     def loss_fn(net, feats):
         loss, logs = t2p_loss(net, feats, prior, tpa, config)
         z = net(feats)                 # (B, K, L): a second forward pass (its own dropout), cheap beside TPA's
-        zt = targets[(feats @ bank_feats.T).argmax(1)]              # Matching's answer for each noise feature
+        zt = matching.for_features(feats)                            # Matching's answer for each noise feature
         d = ((z - zt[:, None]) ** 2).mean(-1)                        # (B, K)
         if head == "min":
             pull = d.min(1).values.mean()
@@ -125,7 +123,6 @@ def fit_latents(poses: torch.Tensor, prior, steps: int = 300) -> torch.Tensor:
 def train_fitted(where: Path, weight: float, seed: int) -> Path:
     """The kit's pull (``t2p_loss``, weight ``weight``) towards latents fitted to the bank poses' joints instead
     of the encoder's mean (``pull_targets`` measures both); the lite preset otherwise."""
-    from oohmg_lite.text2pose import MatchingTargets
     out = where / f"fitted{weight:g}_seed{seed}.pt"
     if out.exists():
         return out
@@ -159,8 +156,7 @@ def evaluate(where: Path) -> dict:
     """Hits, swaps and pyrender pipeline score on the dev / held-out files for the shipped generator and every
     run in ``where``, each also against Matching text by text (``heldout.paired`` on all 160 texts)."""
     from oohmg_lite.eval.baselines import Matching
-    from oohmg_lite.eval.heldout import paired
-    from oohmg_lite.eval.retrieval import shown_concepts
+    from oohmg_lite.eval.heldout import _judge, paired
     teacher, rows = load_teacher("mini"), {}
     gens = {"matching": Matching(teacher), "shipped": load_text2pose()}
     gens |= {f.stem: load_text2pose(str(f)) for f in sorted(where.glob("*_seed*.pt"))}
@@ -172,8 +168,8 @@ def evaluate(where: Path) -> dict:
             poses = g.generate(texts)
             tf = F.normalize(teacher.encode_text(texts).float(), dim=-1)
             pipe = F.normalize(teacher.original_pipeline(poses).float(), dim=-1)
-            j = judge(poses, concepts)
-            hits += [c in s for c, s in zip(concepts, shown_concepts(poses))]
+            j, per_text = _judge(poses, concepts)       # the verdicts and each text's hit
+            hits += per_text
             scores.append((pipe * tf).sum(-1))
             rec[suite] = {"hits": j["hits"], "n": j["n"], "swaps": j["lr_swaps"],
                           "pipeline_score": round(float(scores[-1].mean()), 4),
