@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 from .errors import OohmgError
-from .eval.methods import POSE_METHODS, pose_generator
+from .eval.methods import GENERATORS, POSE_METHODS, pose_generator
 from .motion_features import FPS
 
 
@@ -61,6 +61,7 @@ def _int_in(lo: int, hi: int, shown: str):
 
 _seed = _int_in(0, 2**63 - 1, "[0, 2**63)")  # --seed
 _starts = _int_in(1, 64, "[1, 64]")           # pose --starts
+_refine_steps = _int_in(0, 100, "[0, 100]")   # pose --refine-steps
 _size = _int_in(8, 4096, "[8, 4096]")         # render / demo --size
 SIZE_HELP = "each view's width and height in pixels, 8-4096 (default 224)"
 
@@ -209,11 +210,14 @@ def cmd_pose(a) -> None:
         raise OohmgError("pose: --seed changes nothing here: every pose method is deterministic (the generators map "
                          "a text to one pose, the optimisers start from the mean pose); it seeds the starts of "
                          "--method vposer-optimize --starts N above 1")
+    if a.refine_steps is not None and a.method not in GENERATORS:
+        raise OohmgError(f"pose: --refine-steps applies to the generators ({', '.join(GENERATORS)}), not {a.method}")
     texts = _read_texts(a)
     torch.manual_seed(0)
     gen = pose_generator(a.method, a.objective, a.starts, seed=a.seed or 0)
+    kw = {} if a.refine_steps is None else {"refine_steps": a.refine_steps}
     for batch in _batches(texts):
-        for t, p in zip(batch, gen.generate(batch)):
+        for t, p in zip(batch, gen.generate(batch, **kw)):
             _emit({"text": t, "method": a.method, **_pose_record(p)})
 
 
@@ -565,6 +569,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=_seed, default=None,
                    help="with --starts above 1: the seed of the starts drawn from the prior (default 0); refused "
                         "otherwise, since every pose method is deterministic and a seed would change nothing")
+    s.add_argument("--refine-steps", type=_refine_steps, default=None, metavar="N",
+                   help="for the generators, 0-100: Adam steps of TPA's objective from the generator's answer "
+                        "(default the weights file's: 5 for the shipped lite generators; 0 is the paper's generator)")
     s.add_argument("--jsonl", action="store_true", help="one JSON object per text (the default output)")
     s.set_defaults(fn=cmd_pose)
 

@@ -39,6 +39,13 @@ defined for noise too. ``t2p_loss`` pulls each feature's winning latent towards 
 alone climbs TPA's, which is fooled off the bank. Still wordless; measured in the README ("The Matching pull")
 and notebook 03, section 10.
 
+**Five steps of TPA from the answer** (``Text2PoseConfig.refine_steps``; the kit's third deviation, 0 in
+``paper()``): at run time the answer's latent climbs ``proposal_objective`` for a few Adam steps
+(``TextToPose.refine``), VPoserOptimize started at the generator's answer, as the supplementary's Sec. 2.8
+suggests ("ours may provide a better initial solution to speed up the optimization"). Training is unchanged.
+It lifts the real pipeline's score of the answer above Matching's for a few of the geometric judge's hits;
+measured in the README ("Five steps of TPA") and notebook 03, section 11.
+
 **Modes** (``train_text2pose(mode=...)``, the paper's Tab. 4 rows): ``"random"`` -- wordless noise
 features (the default, "Ours(Random+L_TPA)"); ``"text"`` -- features of real texts (here: automatic
 captions of bank poses); ``"random+text"`` -- half of each batch of each.
@@ -120,6 +127,12 @@ class Text2PoseConfig:
     # Matching returns for that feature (see ``t2p_loss``): still no text, the teacher's retrieval taught.
     # Wordless training only: the "text" modes train without it (the paper's Tab. 4 rows), whatever is set.
     matching_pull: float = 0.0
+    # a few steps of TPA from the answer (the kit's option, not the paper's: 0 is the paper's generator). At run
+    # time the answer's latent climbs the objective that chose it (``proposal_objective``) for this many Adam
+    # steps at ``refine_lr``: VPoserOptimize started from the generator's answer instead of the mean pose (see
+    # ``TextToPose.refine``). Nothing in training changes; the file records it, and callers may override it.
+    refine_steps: int = 0
+    refine_lr: float = 0.05
     # what it learns from
     mode: str = "random"            # "random" (wordless) | "text" | "random+text"
     loss: str = "tpa"               # "tpa" (L_TPA, symmetric InfoNCE) | "score" (maximise the TPA score)
@@ -147,19 +160,21 @@ class Text2PoseConfig:
     @classmethod
     def lite(cls) -> "Text2PoseConfig":
         """~20 minutes on a CPU core (measured 1167 s, 6000 steps, beside another training); 2.4 MB of weights.
-        The kit's two deviations: 8 proposals per text (``heads``: 79 % on the held-out paraphrases against 54 %
-        with the paper's one, for ~3x the training time; README, "Several proposals") and the Matching pull at
+        The kit's three deviations: 8 proposals per text (``heads``: 79 % on the held-out paraphrases against 54 %
+        with the paper's one, for ~3x the training time; README, "Several proposals"), the Matching pull at
         weight 3 (``matching_pull``: 88 %, against 79 % without it and Matching's 86 %; README, "The Matching
-        pull")."""
+        pull") and 5 steps of TPA from the answer (``refine_steps``: the real pipeline's score from 0.683 to
+        0.716, above Matching's 0.705, for 140 -> 135 hits of 160; README, "Five steps of TPA")."""
         # One thread, as the shipped weights were trained (two were ~10x slower on a shared two-core machine).
-        return cls(hidden=256, blocks=4, heads=8, matching_pull=3.0, epochs=6, iters_per_epoch=1000, batch_size=256,
-                   threads=1)
+        return cls(hidden=256, blocks=4, heads=8, matching_pull=3.0, refine_steps=5, epochs=6, iters_per_epoch=1000,
+                   batch_size=256, threads=1)
 
     @classmethod
     def lite_without_pull(cls) -> "Text2PoseConfig":
-        """``lite()`` with the paper's loss, L_TPA alone (``matching_pull`` 0): the preset of the generator shipped
-        before the Matching pull, and of the experiments and probes that ran it."""
-        return dataclasses.replace(cls.lite(), matching_pull=0.0)
+        """``lite()`` with the paper's loss, L_TPA alone (``matching_pull`` 0), and the paper's answer, unrefined
+        (``refine_steps`` 0): the preset of the generator shipped before the Matching pull, and of the experiments
+        and probes that ran it."""
+        return dataclasses.replace(cls.lite(), matching_pull=0.0, refine_steps=0)
 
     @classmethod
     def quick(cls) -> "Text2PoseConfig":
@@ -176,6 +191,10 @@ class Text2PoseConfig:
             raise OohmgError(f"heads must be >= 1 and wta_epsilon in [0, 1]; got {self.heads}, {self.wta_epsilon}")
         if not isinstance(self.matching_pull, (int, float)) or not 0 <= self.matching_pull < float("inf"):
             raise OohmgError(f"matching_pull must be a finite number >= 0; got {self.matching_pull}")
+        if (not isinstance(self.refine_steps, int) or isinstance(self.refine_steps, bool) or self.refine_steps < 0
+                or not isinstance(self.refine_lr, (int, float)) or not 0 < self.refine_lr < float("inf")):
+            raise OohmgError(f"refine_steps must be a whole number >= 0 and refine_lr a finite number > 0; got "
+                             f"{self.refine_steps!r}, {self.refine_lr!r}")
         if self.lambda_l2 < 0 or self.temperature <= 0:
             raise OohmgError(f"lambda_l2 must be >= 0 and temperature > 0; got {self.lambda_l2}, "
                              f"{self.temperature}")
@@ -275,33 +294,58 @@ class TextToPose(nn.Module):
             raise OohmgError("text features must be finite and non-zero")
         return F.normalize(f.to(self.net.inp.weight), dim=-1)
 
-    @torch.no_grad()
-    def latent(self, texts_or_features) -> torch.Tensor:
+    def latent(self, texts_or_features, refine_steps: int | None = None) -> torch.Tensor:
         """``(N, latent_dim)`` latents, eval mode (no dropout): deterministic. With ``heads > 1``, of each
         text's K proposals the one with the best objective (``proposal_objective``: TPA score minus the
-        latent penalty, what training maximised)."""
+        latent penalty, what training maximised); then ``refine`` (``refine_steps``, default the config's)."""
         was = self.training
         self.eval()
         try:
-            f = self.features(texts_or_features)
-            z = self(f)
-            if self.config.heads == 1:
-                return z
-            if self.prior is None or self.tpa is None:
-                raise OohmgError("a generator with several proposals needs its prior and TPA to choose: "
-                                 "load it with load_text2pose()")
-            obj = proposal_objective(z, f, self.prior, self.tpa, self.config.lambda_l2)[0]
-            return z[torch.arange(len(z)), obj.argmax(1)]
+            with torch.no_grad():
+                f = self.features(texts_or_features)
+                z = self(f)
+                if self.config.heads > 1:
+                    self._needs_parts("several proposals need", "to choose")
+                    obj = proposal_objective(z, f, self.prior, self.tpa, self.config.lambda_l2)[0]
+                    z = z[torch.arange(len(z)), obj.argmax(1)]
+            return self.refine(z, f, refine_steps)
         finally:
             self.train(was)
 
-    @torch.no_grad()
-    def generate(self, texts_or_features) -> torch.Tensor:
-        """Texts or ``(N, D)`` features -> ``(N, 24, 3)`` axis-angle poses (root and hands at identity)."""
+    def refine(self, z: torch.Tensor, features: torch.Tensor, steps: int | None = None) -> torch.Tensor:
+        """The kit's third deviation: ``steps`` (default ``config.refine_steps``; 0 returns ``z`` as is) Adam
+        steps at ``config.refine_lr`` on latents ``z (N, L)`` for unit features ``(N, D)``, climbing the
+        objective that chose them (``proposal_objective``: TPA's score minus the latent penalty). Each text's
+        step is its own (Adam scales per coordinate), so a text's answer does not depend on its batch. Only ``z``
+        gets gradients (not TPA or the prior), and it works inside ``no_grad`` and ``inference_mode``."""
+        steps = self.config.refine_steps if steps is None else steps
+        if not isinstance(steps, int) or isinstance(steps, bool) or steps < 0:
+            raise OohmgError(f"refine_steps must be a whole number >= 0, got {steps!r}")
+        if steps == 0:
+            return z
+        self._needs_parts("refining an answer needs", "to climb")
+        with torch.inference_mode(False), torch.enable_grad():
+            f = features.detach().clone()
+            z = z.detach().clone().requires_grad_()
+            opt = torch.optim.Adam([z], lr=self.config.refine_lr)
+            for _ in range(steps):
+                obj = proposal_objective(z[:, None], f, self.prior, self.tpa, self.config.lambda_l2)[0]
+                z.grad, = torch.autograd.grad(-obj.sum(), z)
+                opt.step()
+        return z.detach()
+
+    def _needs_parts(self, what: str, why: str) -> None:
+        if self.prior is None or self.tpa is None:
+            raise OohmgError(f"{what} the generator's prior and TPA {why}: load it with load_text2pose()")
+
+    def generate(self, texts_or_features, refine_steps: int | None = None) -> torch.Tensor:
+        """Texts or ``(N, D)`` features -> ``(N, 24, 3)`` axis-angle poses (root and hands at identity);
+        ``refine_steps``: ``latent``'s (default the config's: 5 in the lite preset, 0 in the paper's)."""
         if self.prior is None:
             raise OohmgError("this generator has no prior decoder attached: load it with load_text2pose()")
-        z = self.latent(texts_or_features)
-        return full_pose(self.prior.decode_axis_angle(z.to(self.prior.mu.weight)).float().cpu())
+        z = self.latent(texts_or_features, refine_steps)
+        with torch.no_grad():
+            return full_pose(self.prior.decode_axis_angle(z.to(self.prior.mu.weight)).float().cpu())
 
 
 # ----------------------------------------------------------------------------------------------------

@@ -148,6 +148,19 @@ def test_pose_starts_applies_to_vposer_optimize_only():
     assert_clean_error(run("pose", "x", "--method", "vposer-optimize", "--starts", "0"), "--starts", "[1, 64]")
 
 
+def test_pose_refine_steps_applies_to_the_generators_only():
+    """--refine-steps: the generators' steps of TPA from their answer (default the file's, 5); 0 is the
+    network's own answer, so it gives another pose; the other methods refuse it."""
+    def joints(*extra):
+        (o,) = _lines(run("pose", "touching the toes with straight legs", "--jsonl", *extra))
+        return np.array(o["joints"])
+    default, five, none = joints(), joints("--refine-steps", "5"), joints("--refine-steps", "0")
+    assert np.array_equal(default, five) and not np.allclose(default, none, atol=1e-3)
+    assert_clean_error(run("pose", "x", "--method", "matching", "--refine-steps", "2"),
+                       "--refine-steps applies to the generators")
+    assert_clean_error(run("pose", "x", "--refine-steps", "-1"), "--refine-steps", "[0, 100]")
+
+
 def test_pose_seed_draws_other_starts():
     """--seed seeds VPoserOptimize's extra starts (default 0, the seed of ``VPoserOptimize(starts=N)``):
     another seed, another pose; with one start, or another method, it changes nothing and is refused."""

@@ -105,17 +105,38 @@ def test_matching_on_the_suite_beats_chance():
 
 
 def test_wordless_generator_on_the_suite():
-    """Measured on the shipped models (experiment paraphrases): the wordless generator with 8 proposals and
-    the Matching pull 140 / 160 = 0.88 [0.81, 0.92], 3 left/right swaps, TPA-pipeline cosine 0.976, pipeline
-    score 0.683; Matching 137 / 160. Before the pull 127 / 160; the paper's one proposal gave 87 / 160."""
+    """Measured on the shipped models (experiment paraphrases): the wordless generator with 8 proposals, the
+    Matching pull and 5 steps of TPA from its answer 135 / 160 = 0.84 [0.78, 0.89], 3 left/right swaps,
+    TPA-pipeline cosine 0.972, pipeline score 0.716 against Matching's 0.705 (137 / 160). Unrefined 140 / 160
+    and 0.683; before the pull 127 / 160; the paper's one proposal gave 87 / 160."""
     rep = H.paraphrase_report(methods=("matching", "wordless"))
     m, g = ({r["method"]: r for r in rep["rows"]}[k] for k in ("matching", "wordless"))
     assert g["method"] == "wordless" and g["n"] == 160
-    assert g["accuracy"] >= 0.8                                    # issue 9 asks >= 75 %; measured 0.875
+    assert g["accuracy"] >= 0.8                                    # issue 9 asks >= 75 %; measured 0.844
     assert g["hits"] >= m["hits"] - 0.05 * g["n"]                  # and within 5 points of retrieval
     assert g["lr_swaps"] < 0.05 * g["n"]                           # and left/right swaps under 5 %
-    assert g["tpa_pipeline_cos"] >= 0.97 and g["pipeline_score"] >= 0.68
+    assert g["tpa_pipeline_cos"] >= 0.97                           # TPA agrees with the pipeline on its poses
+    assert g["pipeline_score"] >= m["pipeline_score"]              # and they score at least Matching's
     assert len(g["concepts_never_hit"]) <= 1
+
+
+def test_refinement_curve_chose_the_shipped_steps_and_is_in_the_readme():
+    """``scripts/probe_refinement.py``'s curve: its dev-file rule picks the lite preset's step count, the curve's
+    row at that count is the shipped generator's paraphrase row, and the README shows the curve."""
+    from pathlib import Path
+    from oohmg_lite.text2pose import Text2PoseConfig
+    rep = json.loads(asset_path("results/refinement_lite.json").read_text())
+    steps = Text2PoseConfig.lite().refine_steps
+    first = next(r["steps"] for r in rep["curve"] if r["dev"]["vs_matching"]["pipeline_score_diff_ci95"][0] > 0)
+    assert rep["chosen_steps"] == rep["lite_refine_steps"] == first == steps == 5
+    para = {r["method"]: r for r in json.loads(asset_path("results/paraphrases_lite.json").read_text())["rows"]}
+    at = rep["curve"][steps]["all"]
+    assert (at["hits"], at["pipeline_score"]) == (para["wordless"]["hits"], para["wordless"]["pipeline_score"])
+    assert rep["curve"][0]["all"]["pipeline_score"] < rep["matching"]["all"]["pipeline_score"] < at["pipeline_score"]
+    assert rep["pipeline_chooses_among_proposals"]["all"]["pipeline_score"] < rep["matching"]["all"]["pipeline_score"]
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    for line in H.refinement_table(rep):
+        assert line in readme, f"README lacks: {line}"
 
 
 def test_readme_table_is_the_shipped_results_file():

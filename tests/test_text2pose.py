@@ -1,4 +1,5 @@
 """Text-to-pose: noise features (Eq. 5), L_TPA and the Score loss, the L2 term, training, shipped generator."""
+import dataclasses
 import math
 
 import pytest
@@ -10,7 +11,7 @@ from oohmg_lite.assets import read_manifest
 from oohmg_lite.errors import OohmgError
 
 # Measured with the shipped wordless generator (its manifest entry has the report); margins below.
-SHIPPED_MIN_CONCEPT_ACC = 0.8  # measured 1.0 (26 of 26 prompts; 0.8462 before the Matching pull); chance 0.043
+SHIPPED_MIN_CONCEPT_ACC = 0.8  # measured 0.9615 (25 of 26 prompts: 26 with the pull alone, 0.8462 before it); chance 0.043
 
 
 def _shipped(*names):
@@ -127,7 +128,7 @@ def test_proposals_the_winner_is_the_best_objective_and_only_winners_learn_witho
         - 0.1 * (z[2, 3].detach() ** 2).mean()
     assert float(obj[2, 3]) == pytest.approx(float(by_hand), abs=1e-5)
     win = obj.argmax(1)
-    assert torch.allclose(gen.latent(f), z.detach()[torch.arange(6), win], atol=1e-6)  # the winner answers
+    assert torch.allclose(gen.latent(f, refine_steps=0), z.detach()[torch.arange(6), win], atol=1e-6)  # the winner
     assert len(set(win.tolist())) > 1                                          # different starts win
     loss, _ = t2p.t2p_loss(gen, f, prior, tpa, cfg)
     loss.backward()
@@ -146,10 +147,46 @@ def test_one_proposal_is_the_papers_generator():
     cfg = t2p.Text2PoseConfig.quick()
     gen = t2p.TextToPose(16, cfg, prior=prior, tpa=tpa).eval()
     f = t2p.noise_features(5, 16, torch.Generator().manual_seed(1))
-    assert gen(f).shape == (5, cfg.latent_dim) and torch.allclose(gen.latent(f), gen(f), atol=1e-6)
+    assert gen(f).shape == (5, cfg.latent_dim) and torch.allclose(gen.latent(f, refine_steps=0), gen(f), atol=1e-6)
     cfg.heads = 0
     with pytest.raises(OohmgError, match="heads"):
         cfg.check()
+
+
+def test_refinement_climbs_the_objective_that_chose_the_answer_and_touches_nothing_else():
+    """``refine_steps``: Adam on the answer's latent alone, per text (a text's answer does not depend on its
+    batch), inside no_grad and inference_mode too; 0 is the network's own answer."""
+    prior, tpa = _tiny_parts()
+    tpa.requires_grad_(True)   # were anything but z to get gradients, these would
+    cfg = dataclasses.replace(t2p.Text2PoseConfig.quick(), heads=4)
+    assert cfg.refine_steps == t2p.Text2PoseConfig.lite().refine_steps == 5
+    assert t2p.Text2PoseConfig.paper().refine_steps == t2p.Text2PoseConfig.lite_without_pull().refine_steps == 0
+    gen = t2p.TextToPose(16, cfg, prior=prior, tpa=tpa).eval()
+    f = t2p.noise_features(8, 16, torch.Generator().manual_seed(2))
+
+    @torch.no_grad()
+    def objective(z):
+        return t2p.proposal_objective(z[:, None], f, prior, tpa, cfg.lambda_l2)[0][:, 0]
+
+    z0, z5 = gen.latent(f, refine_steps=0), gen.latent(f)
+    assert float((z5 - z0).norm(dim=-1).min()) > 0.05                       # every answer moved
+    assert bool((objective(z5) > objective(z0) + 0.005).all()), (objective(z0), objective(z5))
+    assert float(objective(gen.latent(f, refine_steps=20)).mean()) > float(objective(z5).mean())
+    assert all(p.grad is None for p in [*tpa.parameters(), *prior.parameters(), *gen.parameters()])
+    assert torch.allclose(gen.latent(f[3:5]), z5[3:5], atol=1e-5)            # batch-independent
+    with torch.inference_mode():
+        assert torch.equal(gen.latent(f), z5)
+    assert torch.equal(gen.refine(z0, f, 0), z0)
+    for bad in (-1, 1.5, True):
+        with pytest.raises(OohmgError, match="refine_steps"):
+            gen.latent(f, refine_steps=bad)
+    for over in ({"refine_steps": -2}, {"refine_steps": 2.0}, {"refine_lr": 0.0}, {"refine_lr": float("nan")}):
+        with pytest.raises(OohmgError, match="refine"):
+            dataclasses.replace(cfg, **over).check()
+    bare = t2p.TextToPose(16, dataclasses.replace(cfg, heads=1))
+    with pytest.raises(OohmgError, match="prior and TPA"):
+        bare.latent(f)
+    assert bare.latent(f, refine_steps=0).shape == (8, cfg.latent_dim)
 
 
 def test_config_is_checked():
@@ -229,7 +266,7 @@ def test_quick_training_with_proposals_saves_loads_and_beats_one_proposal(tmp_pa
     model = t2p.train_text2pose(cfg, out=tmp_path / "g.pt", progress=False, evaluate=False)
     one = t2p.train_text2pose(quick=True, progress=False, evaluate=False)
     back = t2p.load_text2pose(tmp_path / "g.pt")
-    assert back.config.heads == 4
+    assert back.config.heads == 4 and back.config.refine_steps == cfg.refine_steps == 5
     texts = list(t2p.CONCEPT_PROMPTS.values())
     z = back.latent(texts)
     assert z.shape == (len(texts), cfg.latent_dim) and torch.equal(z, model.latent(texts))

@@ -165,9 +165,9 @@ def clear_cache() -> None:
 def generator_config(config=None, mode: str = "random", loss: str = "tpa", lambda_l2: float = 0.1,
                      steps: int | None = None):
     """The ``text2pose.Text2PoseConfig`` of one run: lite's architecture overridden by the experiment's sizes,
-    with the paper's one proposal per text and the paper's loss, without the Matching pull (these runs are the
-    paper's ablations; the shipped generator's proposals and pull are measured by the ``paraphrases`` experiment
-    and notebook 03, sections 9 and 10)."""
+    with the paper's one proposal per text and the paper's loss, without the Matching pull and with the network's
+    own answer, unrefined (these runs are the paper's ablations; the shipped generator's proposals, pull and steps
+    of TPA are measured by the ``paraphrases`` experiment and notebook 03, sections 9-11)."""
     from ..text2pose import Text2PoseConfig
 
     c = _config(config)

@@ -90,6 +90,21 @@ def _judge(poses: torch.Tensor, expected: list[str]) -> tuple[dict, list[bool]]:
             hit)
 
 
+@torch.no_grad()
+def score_poses(poses: torch.Tensor, expected: list[str], text_feats: torch.Tensor, teacher, tpa) -> tuple:
+    """One method's answers ``(N, 24, 3)`` to the suite's texts: ``(verdict, per-text hits, per-text pipeline
+    scores (N,))``. The verdict is ``judge``'s plus ``pipeline_score`` (the teacher's cosine between the text's
+    feature, ``text_feats`` (N, D) unit, and the pose's through the original pyrender pipeline), ``tpa_score``
+    and ``tpa_pipeline_cos`` (TPA's pose feature against the pipeline's), each a mean over the texts."""
+    pipe = F.normalize(teacher.original_pipeline(poses).float(), dim=-1)
+    by_tpa = F.normalize(tpa.encode_pose(poses).float(), dim=-1)
+    verdict, hits = _judge(poses, expected)
+    scores = (pipe * text_feats).sum(-1)
+    return ({**verdict, "pipeline_score": round(float(scores.mean()), 4),
+             "tpa_score": round(float((by_tpa * text_feats).sum(-1).mean()), 4),
+             "tpa_pipeline_cos": round(float((by_tpa * pipe).sum(-1).mean()), 4)}, hits, scores)
+
+
 def load_suite(files=FILES) -> tuple[list[str], list[str]]:
     """(texts, expected concepts) of the paraphrase files, in order."""
     from .retrieval import load_paraphrases
@@ -121,17 +136,10 @@ def paraphrase_report(methods=METHODS, files=FILES, seed: int = 0, progress=None
         text_feats = F.normalize(teacher.encode_text(texts).float(), dim=-1)
     rows, per_text = [], {}
 
-    @torch.no_grad()
     def row(name, poses):
-        pipe = F.normalize(teacher.original_pipeline(poses).float(), dim=-1)
-        by_tpa = F.normalize(tpa.encode_pose(poses).float(), dim=-1)
-        verdict, hits = _judge(poses, expected)
-        scores = (pipe * text_feats).sum(-1)
+        verdict, hits, scores = score_poses(poses, expected, text_feats, teacher, tpa)
         per_text[name] = (hits, scores)
-        r = {"method": name, **verdict,
-             "pipeline_score": round(float(scores.mean()), 4),
-             "tpa_score": round(float((by_tpa * text_feats).sum(-1).mean()), 4),
-             "tpa_pipeline_cos": round(float((by_tpa * pipe).sum(-1).mean()), 4)}
+        r = {"method": name, **verdict}
         rows.append(r)
         if progress:
             progress(r)
@@ -177,4 +185,27 @@ def readme_table(report: dict) -> list[str]:
         lines.append(f"| {r['method']} | {r['hits']} / {r['n']} = {r['accuracy']:.2f} | {lo:.2f}-{hi:.2f} "
                      f"| {r['lr_swaps']} | {r['pipeline_score']:.3f} | {r['tpa_score']:.3f} "
                      f"| {r['tpa_pipeline_cos']:.3f} |")
+    return lines
+
+
+def refinement_table(report: dict, shown=(0, 1, 3, 5, 8)) -> list[str]:
+    """The README's table of ``scripts/probe_refinement.py``'s curve (``assets/results/refinement_lite.json``):
+    the generator's answer after each of ``shown`` step counts of ``TextToPose.refine``, on all the texts
+    (dev / held-out hits in brackets), against Matching's pipeline score, text by text."""
+    lines = ["| steps | shows the concept | pipeline score | minus Matching's (paired 95 % interval) |",
+             "| --- | --- | --- | --- |"]
+    cells = {0: "0 (the pull alone)", report["lite_refine_steps"]: f"**{report['lite_refine_steps']} (shipped)**"}
+    for r in report["curve"]:
+        if r["steps"] not in shown:
+            continue
+        a, d, h, v = r["all"], r["dev"]["hits"], r["heldout"]["hits"], r["all"]["vs_matching"]
+        lo, hi = v["pipeline_score_diff_ci95"]
+        row = [cells.get(r["steps"], str(r["steps"])), f"{a['hits']} ({d} / {h})", f"{a['pipeline_score']:.3f}",
+               f"{v['pipeline_score_diff']:+.3f} ({lo:+.3f} to {hi:+.3f})"]
+        if r["steps"] == report["lite_refine_steps"]:
+            row[1:] = [f"**{c}**" for c in row[1:]]
+        lines.append("| " + " | ".join(row) + " |")
+    m = report["matching"]
+    lines.append(f"| Matching | {m['all']['hits']} ({m['dev']['hits']} / {m['heldout']['hits']}) "
+                 f"| {m['all']['pipeline_score']:.3f} | |")
     return lines
