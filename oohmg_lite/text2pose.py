@@ -108,6 +108,9 @@ CONCEPT_PROMPTS = {
 }
 
 
+RUN_TIME_FIELDS = ("refine_steps", "refine_lr")  # settings of the answer, not of training: a resumed run may change them
+
+
 @dataclass
 class Text2PoseConfig:
     """Generator sizes, loss and optimisation. The field defaults are the ``paper()`` preset (the
@@ -324,15 +327,16 @@ class TextToPose(nn.Module):
         if steps == 0:
             return z
         self._needs_parts("refining an answer needs", "to climb")
-        with torch.inference_mode(False), torch.enable_grad():
-            f = features.detach().clone()
-            z = z.detach().clone().requires_grad_()
+        like = z
+        with torch.inference_mode(False), torch.enable_grad():   # on the prior's and TPA's devices and dtypes
+            f = features.detach().to(self.tpa.pose_encoder.inp.weight, copy=True)
+            z = z.detach().to(self.prior.mu.weight, copy=True).requires_grad_()
             opt = torch.optim.Adam([z], lr=self.config.refine_lr)
             for _ in range(steps):
                 obj = proposal_objective(z[:, None], f, self.prior, self.tpa, self.config.lambda_l2)[0]
                 z.grad, = torch.autograd.grad(-obj.sum(), z)
                 opt.step()
-        return z.detach()
+        return z.detach().to(like)
 
     def _needs_parts(self, what: str, why: str) -> None:
         if self.prior is None or self.tpa is None:
@@ -539,8 +543,9 @@ def _train(config, out, tpa, prior, texts, bank, progress, register, evaluate, c
 
     torch.manual_seed(config.seed)
     model = TextToPose(dim, config, prior=prior, tpa=tpa)
+    trained = {k: v for k, v in dataclasses.asdict(config).items() if k not in RUN_TIME_FIELDS}  # what resuming checks
     hist = train.fit(model, batch_fn, loss_fn, steps=config.steps, lr=config.lr, batch_size=config.batch_size,
-                     weight_decay=config.weight_decay, grad_clip=1.0, ckpt_path=ckpt_path, config=config,
+                     weight_decay=config.weight_decay, grad_clip=1.0, ckpt_path=ckpt_path, config=trained,
                      progress=progress, seed=config.seed, desc=f"text2pose ({config.mode}, {config.loss})",
                      device=train.resolve_device(config.device), log_every=train.log_interval(config.steps))
     model.eval().requires_grad_(False)
@@ -634,9 +639,12 @@ def load_text2pose(path: str | Path | None = None, tpa=None, prior=None) -> Text
     if prior is None:
         from .prior import load_prior
         prior = load_prior()
-    model = TextToPose(int(dim), Text2PoseConfig(**{k: v for k, v in cfg.items()
-                                                     if k in Text2PoseConfig.__dataclass_fields__}),
-                       prior=prior, tpa=tpa)
+    config = Text2PoseConfig(**{k: v for k, v in cfg.items() if k in Text2PoseConfig.__dataclass_fields__})
+    try:
+        config.check()
+    except OohmgError as e:
+        raise OohmgError(f"{key}: its config is invalid ({e})") from None
+    model = TextToPose(int(dim), config, prior=prior, tpa=tpa)
     train.load_state(model, w["model"], f"weights {key}")
     model.eval().requires_grad_(False)
     model.report = w["meta"]

@@ -23,7 +23,10 @@ chosen weight: ``--set seed=1 --out runs/pull/pull3_seed1.pt``) and measured wit
 bank poses' joints (``train-fitted``; their decodings are 1.8 cm from the bank poses, the encoder mean's 7.3)
 gave 133 of 160 and a pipeline score of 0.679, below the shipped 140 and 0.683.
 
-Weights go to ``runs/probe_retrieval/`` (resumable checkpoints); nothing is shipped.
+Weights go to ``runs/probe_retrieval/`` (resumable checkpoints); nothing is shipped. ``eval`` measures each
+generator's own answer (``refine_steps=0``): the pull alone, without the 5 steps of TPA the shipped generator now
+takes from it (``scripts/probe_refinement.py``), so that runs trained with the lite preset since then compare with
+the recorded ones.
 
 Measured 2026-12-17 (``assets/results/probe_retrieval_distil.json``; lite preset, one thread, beside other
 work: ``--head min`` about 24 minutes, ``--head winner`` about 32, for it runs TPA's objective twice a step):
@@ -127,7 +130,7 @@ def train_fitted(where: Path, weight: float, seed: int) -> Path:
     if out.exists():
         return out
     where.mkdir(parents=True, exist_ok=True)
-    config = dataclasses.replace(Text2PoseConfig.lite(), matching_pull=weight, seed=seed)
+    config = dataclasses.replace(Text2PoseConfig.lite(), matching_pull=weight, seed=seed, refine_steps=0)  # the pull alone
     tpa, prior, bank = load_tpa(), load_prior(), load_bank()
     tpa.eval().requires_grad_(False)
     prior.eval().requires_grad_(False)
@@ -165,7 +168,8 @@ def evaluate(where: Path) -> dict:
         rec, hits, scores = {}, [], []
         for suite, path in SUITES.items():
             texts, concepts = load_suite((path,))
-            poses = g.generate(texts)
+            own = {} if name == "matching" else {"refine_steps": 0}   # each generator's own answer: the pull alone
+            poses = g.generate(texts, **own)
             tf = F.normalize(teacher.encode_text(texts).float(), dim=-1)
             pipe = F.normalize(teacher.original_pipeline(poses).float(), dim=-1)
             j, per_text = _judge(poses, concepts)       # the verdicts and each text's hit

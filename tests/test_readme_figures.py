@@ -24,8 +24,14 @@ def readme_table_rows() -> list[str]:
     text = (ROOT / "README.md").read_text()
     assert SECTION in text, f"the README has no section {SECTION!r}"
     section = text.split(SECTION, 1)[1].split("\n## ", 1)[0]
-    rows = [line.strip() for line in section.splitlines() if line.startswith("|")]
-    assert rows[0].startswith("| what |") and set(rows[1]) <= set("|- "), rows[:2]
+    lines = section.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("| what |"))   # the section's first table
+    rows = []
+    for line in lines[start:]:
+        if not line.startswith("|"):
+            break
+        rows.append(line.strip())
+    assert set(rows[1]) <= set("|- "), rows[:2]
     return rows[2:]
 
 

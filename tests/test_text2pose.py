@@ -9,6 +9,7 @@ import torch.nn.functional as F
 from oohmg_lite import text2pose as t2p
 from oohmg_lite.assets import read_manifest
 from oohmg_lite.errors import OohmgError
+from oohmg_lite.skeleton import full_pose
 
 # Measured with the shipped wordless generator (its manifest entry has the report); margins below.
 SHIPPED_MIN_CONCEPT_ACC = 0.8  # measured 0.9615 (25 of 26 prompts: 26 with the pull alone, 0.8462 before it); chance 0.043
@@ -157,7 +158,7 @@ def test_refinement_climbs_the_objective_that_chose_the_answer_and_touches_nothi
     """``refine_steps``: Adam on the answer's latent alone, per text (a text's answer does not depend on its
     batch), inside no_grad and inference_mode too; 0 is the network's own answer."""
     prior, tpa = _tiny_parts()
-    tpa.requires_grad_(True)   # were anything but z to get gradients, these would
+    tpa.requires_grad_(True), prior.requires_grad_(True)   # were anything but z to get gradients, these would
     cfg = dataclasses.replace(t2p.Text2PoseConfig.quick(), heads=4)
     assert cfg.refine_steps == t2p.Text2PoseConfig.lite().refine_steps == 5
     assert t2p.Text2PoseConfig.paper().refine_steps == t2p.Text2PoseConfig.lite_without_pull().refine_steps == 0
@@ -183,10 +184,32 @@ def test_refinement_climbs_the_objective_that_chose_the_answer_and_touches_nothi
     for over in ({"refine_steps": -2}, {"refine_steps": 2.0}, {"refine_lr": 0.0}, {"refine_lr": float("nan")}):
         with pytest.raises(OohmgError, match="refine"):
             dataclasses.replace(cfg, **over).check()
+    with torch.no_grad():
+        assert torch.allclose(gen.generate(f), full_pose(prior.decode_axis_angle(z5)), atol=1e-6)
+    one = t2p.TextToPose(16, dataclasses.replace(cfg, heads=1), prior=prior, tpa=tpa).eval()   # the paper's one head
+    assert bool((objective(one.latent(f)) > objective(one.latent(f, refine_steps=0))).all())
+    wide = one.double()   # another dtype than the prior's and TPA's: refined on theirs, returned in its own
+    assert wide.latent(f.double()).dtype == torch.float64
     bare = t2p.TextToPose(16, dataclasses.replace(cfg, heads=1))
     with pytest.raises(OohmgError, match="prior and TPA"):
         bare.latent(f)
     assert bare.latent(f, refine_steps=0).shape == (8, cfg.latent_dim)
+
+
+def test_a_generator_file_from_before_the_refinement_answers_unrefined(tmp_path):
+    """A weights file whose config has no ``refine_steps`` (saved before the option) loads with 0, the answer it
+    gave then; one with a broken setting is refused by name."""
+    _shipped("tpa/tpa_lite.pt", "prior/vposer_lite.pt")
+    from oohmg_lite import train
+    model = t2p.train_text2pose(quick=True, progress=False, evaluate=False)
+    cfg = {k: v for k, v in dataclasses.asdict(model.config).items() if k not in ("refine_steps", "refine_lr")}
+    train.save_weights(model, tmp_path / "old.pt", {**cfg, "dim": model.dim})
+    old = t2p.load_text2pose(tmp_path / "old.pt")
+    texts = ["arms up", "a deep squat"]
+    assert old.config.refine_steps == 0 and torch.equal(old.latent(texts), model.latent(texts, refine_steps=0))
+    train.save_weights(model, tmp_path / "bad.pt", {**cfg, "dim": model.dim, "refine_lr": -1.0})
+    with pytest.raises(OohmgError, match="bad.pt: its config is invalid.*refine_lr"):
+        t2p.load_text2pose(tmp_path / "bad.pt")
 
 
 def test_config_is_checked():
