@@ -108,6 +108,11 @@ CONCEPT_PROMPTS = {
 }
 
 
+def _is_step_count(n) -> bool:
+    """A whole number >= 0 (``True`` is not a count): what ``refine_steps`` takes, in the config and per call."""
+    return isinstance(n, int) and not isinstance(n, bool) and n >= 0
+
+
 RUN_TIME_FIELDS = ("refine_steps", "refine_lr")  # settings of the answer, not of training: a resumed run may change them
 
 
@@ -194,7 +199,7 @@ class Text2PoseConfig:
             raise OohmgError(f"heads must be >= 1 and wta_epsilon in [0, 1]; got {self.heads}, {self.wta_epsilon}")
         if not isinstance(self.matching_pull, (int, float)) or not 0 <= self.matching_pull < float("inf"):
             raise OohmgError(f"matching_pull must be a finite number >= 0; got {self.matching_pull}")
-        if (not isinstance(self.refine_steps, int) or isinstance(self.refine_steps, bool) or self.refine_steps < 0
+        if (not _is_step_count(self.refine_steps)
                 or not isinstance(self.refine_lr, (int, float)) or not 0 < self.refine_lr < float("inf")):
             raise OohmgError(f"refine_steps must be a whole number >= 0 and refine_lr a finite number > 0; got "
                              f"{self.refine_steps!r}, {self.refine_lr!r}")
@@ -322,7 +327,7 @@ class TextToPose(nn.Module):
         step is its own (Adam scales per coordinate), so a text's answer does not depend on its batch. Only ``z``
         gets gradients (not TPA or the prior), and it works inside ``no_grad`` and ``inference_mode``."""
         steps = self.config.refine_steps if steps is None else steps
-        if not isinstance(steps, int) or isinstance(steps, bool) or steps < 0:
+        if not _is_step_count(steps):
             raise OohmgError(f"refine_steps must be a whole number >= 0, got {steps!r}")
         if steps == 0:
             return z
